@@ -20,7 +20,7 @@ TARGET = 60.0
 
 def _run(out, cache, workers=None):
     env = dict(os.environ, FLYWHEEL_BIKE_CACHE=cache)
-    code = ("import sys; from validate.cli import main; import validate.pipeline as p; "
+    code = ("import sys; from validate.cli import main; import validate.report.pipeline as p; "
             + (f"p.default_workers = lambda: {workers}; " if workers else "")
             + f"sys.exit(main(['run', '--out', {out!r}]))")
     t0 = time.perf_counter()

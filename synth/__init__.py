@@ -12,6 +12,6 @@ Modules (imported on demand; this package imports nothing heavy at start-up):
 - :mod:`synth.riccati` -- verified Riccati synthesis (SLICOT), ``hinfsyn_riccati``,
   ``synthesize_riccati``.
 - :mod:`synth.result` -- ``SynthesisResult`` and the independent re-check ``certify``.
-- :mod:`synth.api` -- ``synthesize(method, G, weights)``; :mod:`synth.cli` -- ``flywheel-bike synth``.
+- :mod:`synth.api` -- ``synthesize(method, G, weights)``; :mod:`validate.cli.synth_cmd` -- ``flywheel-bike synth``.
 - :mod:`synth.fixed` -- fixed-structure search (separate issue).
 """

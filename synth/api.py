@@ -3,7 +3,7 @@
 :data:`METHODS` maps a route name to a callable ``(G, weights, plant_name=...) ->
 SynthesisResult``.  The three routes of this package are registered here;
 other routes (the fixed-structure search of :mod:`synth.fixed`) plug into the
-command line through :func:`synth.cli.register_method` instead, because their
+command line through :func:`validate.cli.synth_cmd.register_method` instead, because their
 inputs differ (a parameter set, not one plant).
 """
 

@@ -1,4 +1,4 @@
-"""Discretisation, float32 sections and the generated C (validate.deploy, validate.codegen, export CLI)."""
+"""Discretisation, float32 sections and the generated C (validate.deploy, validate.deploy.codegen, export CLI)."""
 
 from __future__ import annotations
 

@@ -9,13 +9,13 @@ import json
 import numpy as np
 import pytest
 
-import validate.run_cli as run_cli
+import validate.cli.run_cmd as run_cli
 from derive import linear_plant, load_parameters
 from derive.controllers import controller_from_dict
-from validate.claims import CONFIRMED, PARTLY, REFUTED, evaluate_claims
+from validate.report.claims import CONFIRMED, PARTLY, REFUTED, evaluate_claims
 from validate.cli import main
-from validate.pipeline import run_pipeline
-from validate.report import results_dict, write_run_outputs
+from validate.report.pipeline import run_pipeline
+from validate.report.writer import results_dict, write_run_outputs
 
 
 @pytest.fixture(scope="module")
@@ -124,7 +124,7 @@ def test_run_cli_writes_report_atomically(tmp_path, capsys, cached_run):
 
 
 def test_interrupted_run_leaves_the_previous_results(tmp_path, report, monkeypatch):
-    import validate.report as rep
+    import validate.report.writer as rep
 
     out = tmp_path / "report"
     write_run_outputs(report, (), out)
@@ -157,7 +157,7 @@ def test_run_rejects_bad_parameters(tmp_path, capsys):
 
 def test_assessment_is_deterministic(report):
     """Two assessments of the same controller give the same results.json entry (seeded sampling)."""
-    from validate.pipeline import assess
+    from validate.report.pipeline import assess
 
     v = report.verdict("paper:ncfmr2")
     again = assess(v.controller, load_parameters(), report.weights)

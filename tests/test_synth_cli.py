@@ -55,6 +55,6 @@ def test_synth_rejects_unknown_method(capsys):
 
 def test_register_method_hook():
     from derive.errors import InputError
-    from synth.cli import register_method
+    from validate.cli.synth_cmd import register_method
     with pytest.raises(InputError, match="built in and cannot be replaced"):
         register_method("lmi", lambda args: 0)

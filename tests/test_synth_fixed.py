@@ -21,10 +21,10 @@ from hypothesis import assume, given, settings, strategies as st
 from derive import linear_plant, load_parameters
 from derive.errors import InputError, SystemTypeError
 from synth import fixed
-from synth.fixed_certify import certify_plant, controller_poles_report, minimal_effort_bound
-from synth.fixed_core import (closed_loop_matrix, controller_ss, design_plant_set, frequency_data,
+from synth.fixed.certify import certify_plant, controller_poles_report, minimal_effort_bound
+from synth.fixed.core import (closed_loop_matrix, controller_ss, design_plant_set, frequency_data,
                               grid_objective, make_structure, theta_from_ss)
-from synth.fixed_seeds import closed_loop_abscissas, stabilising_seeds
+from synth.fixed.seeds import closed_loop_abscissas, stabilising_seeds
 from synth.weights import closed_loop_poles, default_weights, hinf_norm, weighted_objective
 
 warnings.filterwarnings("ignore", category=FutureWarning)
@@ -287,7 +287,7 @@ def test_minimal_effort_bound_matches_synth_analysis_on_random_plants(p, a, b, z
 @settings(max_examples=25, deadline=None)
 @given(st.integers(1, 6), st.integers(0, 10_000))
 def test_hinf_norm_is_an_upper_bound_of_the_frequency_response(n, seed):
-    from synth.fixed_certify import hinf_norm as my_norm
+    from synth.fixed.certify import hinf_norm as my_norm
     rng = np.random.default_rng(seed)
     A = rng.normal(size=(n, n))
     A -= (np.max(np.linalg.eigvals(A).real) + rng.uniform(0.01, 2.0)) * np.eye(n)   # stable

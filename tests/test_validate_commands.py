@@ -1,4 +1,4 @@
-"""Tests of ``flywheel-bike validate`` (validate.commands) through validate.cli.main."""
+"""Tests of ``flywheel-bike validate`` (validate.cli.validate_cmd) through validate.cli.main."""
 
 import json
 

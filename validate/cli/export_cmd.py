@@ -13,7 +13,7 @@ unstable loop is an error unless ``--allow-unstable``), realise it as float32
 second-order sections and re-check the poles after rounding
 (:func:`validate.deploy.check_float32`; a material change is always an
 error), then write ``flywheel_bike_controller.h`` and ``.c``
-(:func:`validate.codegen.write_c`).  Nothing is written unless every check
+(:func:`validate.deploy.codegen.write_c`).  Nothing is written unless every check
 passes.  Warnings (collapsing margins) go to stderr.
 
 JSON (``--json``; only JSON on stdout): ``controller``, ``spec``, ``ts``,
@@ -40,7 +40,8 @@ from derive.errors import InputError
 from derive.io import dumps_json
 from derive.params import load_parameters
 
-from . import codegen, deploy
+from validate.deploy import codegen
+from validate import deploy
 
 __all__ = ["register", "export_controller", "load_controller_spec"]
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
-from .fixed_core import closed_loop_matrix
+from synth.fixed.core import closed_loop_matrix
 
 __all__ = ["PlantCertificate", "weighted_closed_loop", "certify_plant", "hinf_norm",
            "minimal_effort_bound", "controller_poles_report"]

@@ -37,9 +37,9 @@ from derive.io import dumps_json, progress
 from derive.linearize import linear_plant
 from derive.params import load_parameters
 
-from .analysis import parity_interlacing, performance_limits
-from .api import METHODS, synthesize
-from .weights import default_weights, hinf_norm
+from synth.analysis import parity_interlacing, performance_limits
+from synth.api import METHODS, synthesize
+from synth.weights import default_weights, hinf_norm
 
 __all__ = ["register", "register_method", "synth_report", "METHOD_PROVIDERS"]
 

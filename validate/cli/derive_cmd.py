@@ -7,11 +7,11 @@ import sys
 import numpy as np
 import sympy as sp
 
-from .io import dumps_json, progress
-from .linearize import PRINTED_B_ERRATA, linear_plant, linearization, tf_coefficients
-from .mechanics import equations_of_motion
-from .paper import COEFFICIENT_TOLERANCE, compare_with_paper
-from .params import load_parameters
+from derive.io import dumps_json, progress
+from derive.linearize import PRINTED_B_ERRATA, linear_plant, linearization, tf_coefficients
+from derive.mechanics import equations_of_motion
+from derive.paper import COEFFICIENT_TOLERANCE, compare_with_paper
+from derive.params import load_parameters
 
 __all__ = ["register", "derive_report"]
 

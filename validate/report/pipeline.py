@@ -15,7 +15,7 @@ Controllers assessed
 Each is checked on the derived load cases (from the parameter file) and on
 the paper's printed plants, eqs. (36)–(40) (closed-loop poles of the full
 interconnection); the checks of the derived cases (load box, recoverable
-tilt, physical limit) are the same for every controller (:func:`validate.commands.validate_controller`).
+tilt, physical limit) are the same for every controller (:func:`validate.cli.validate_cmd.validate_controller`).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from derive.cli import derive_report
+from validate.cli.derive_cmd import derive_report
 from derive.controllers import paper_controller
 from derive.io import progress as _stderr
 from derive.linearize import linear_plant
@@ -37,10 +37,10 @@ from synth.api import synthesize
 from synth.fixed import fixed_structure_search, plant_optima
 from synth.weights import default_weights, hinf_norm, weighted_objective
 
-from .closed_loop import analyze_closed_loop
-from .commands import validate_controller
-from .deploy import deployment_study, discretize, sampled_closed_loop
-from .parallel import default_workers, executor
+from validate.closed_loop import analyze_closed_loop
+from validate.cli.validate_cmd import validate_controller
+from validate.deploy import deployment_study, discretize, sampled_closed_loop
+from validate.parallel import default_workers, executor
 
 __all__ = ["ControllerUnderTest", "ControllerVerdict", "RunReport", "run_pipeline", "PAPER_SET",
            "REDUCTION_SET"]
@@ -68,7 +68,7 @@ class ControllerUnderTest:
 class ControllerVerdict:
     """Everything measured for one controller.
 
-    ``validation`` is the :class:`validate.commands.ValidationReport` of
+    ``validation`` is the :class:`validate.cli.validate_cmd.ValidationReport` of
     ``flywheel-bike validate`` (derived load cases, recoverable tilt, load
     box); ``printed_cases`` adds the paper's printed plants.
     """
@@ -169,7 +169,7 @@ def _count_real_rhp(ss):
 def assess(controller, parameter_set, weights, progress=None):
     """``verdict = assess(controller, parameter_set, weights)``: the checks of one controller.
 
-    Runs :func:`validate.commands.validate_controller` (what ``flywheel-bike
+    Runs :func:`validate.cli.validate_cmd.validate_controller` (what ``flywheel-bike
     validate`` reports) and adds the printed plants and the weighted
     mixed-sensitivity level γ on every derived load case.
     """

@@ -36,9 +36,9 @@ from derive.io import dumps_json, progress
 from derive.linearize import linear_plant
 from derive.params import load_parameters
 
-from .closed_loop import ClosedLoopAnalysis, analyze_closed_loop, check_siso
-from .recoverable import RecoveryCase, recovery_cases
-from .robustness import BoxResult, robust_stability_box
+from validate.closed_loop import ClosedLoopAnalysis, analyze_closed_loop, check_siso
+from validate.recoverable import RecoveryCase, recovery_cases
+from validate.robustness import BoxResult, robust_stability_box
 
 __all__ = ["register", "ValidationCase", "ValidationReport", "validate_controller"]
 

@@ -1,7 +1,7 @@
 """The ``flywheel-bike`` command line.
 
-Each stage registers its own subcommand (``derive.cli``, ``synth.cli``,
-``reduce.cli``, and this package's ``validate``/``run``/``export``).  Every
+Every subcommand lives in this package, one module each (``derive_cmd``, ``synth_cmd``,
+``reduce_cmd``, ``validate_cmd``, ``export_cmd``, ``run_cmd``); they parse and print.  Every
 command prints a human-readable table by default and only JSON on stdout with
 ``--json``; progress goes to stderr.  Any :class:`derive.errors.FlywheelBikeError`
 is reported as one message on stderr with exit status 2 and no traceback.
@@ -20,12 +20,12 @@ __all__ = ["main", "build_parser"]
 # (module, function) pairs; each function takes the subparsers object and adds
 # one or more subcommands whose ``func`` attribute runs them.
 _REGISTRARS = [
-    ("derive.cli", "register"),
-    ("synth.cli", "register"),
-    ("reduce.cli", "register"),
-    ("validate.commands", "register"),
-    ("validate.export_cli", "register"),
-    ("validate.run_cli", "register"),
+    ("validate.cli.derive_cmd", "register"),
+    ("validate.cli.synth_cmd", "register"),
+    ("validate.cli.reduce_cmd", "register"),
+    ("validate.cli.validate_cmd", "register"),
+    ("validate.cli.export_cmd", "register"),
+    ("validate.cli.run_cmd", "register"),
 ]
 
 

@@ -15,7 +15,7 @@ Approaches (``approach=``)
 --------------------------
 ``"convex"`` (a)
     convex-concave SOCP iteration with cvxpy + Clarabel
-    (:mod:`synth.fixed_convex`): the closed-loop characteristic function
+    (:mod:`synth.fixed.convex`): the closed-loop characteristic function
     Psi_i = (y den_i + x num_i)/F_i is linear in the controller coefficients;
     |Psi_i| is replaced by its linear lower bound Re(conj(Psi_c) Psi)/|Psi_c|
     around the current controller, and Re(conj(Psi_c) Psi) > 0 is a
@@ -24,19 +24,19 @@ Approaches (``approach=``)
 ``"local"`` (b)
     local nonsmooth polishing: SLSQP on the epigraph of the max over plants and
     grid frequencies of log |.| with closed-loop spectral-abscissa constraints
-    (:mod:`synth.fixed_local`);
+    (:mod:`synth.fixed.local`);
 ``"convex+local"``
     (a) then (b) from its result (the default: the best of both).
 
 Both run on frequency grids that are refined at the exact peak frequencies
 between rounds.  Certification is independent of the optimiser
-(:mod:`synth.fixed_certify`): closed-loop eigenvalues of the full
+(:mod:`synth.fixed.certify`): closed-loop eigenvalues of the full
 interconnection on every plant, exact H-inf norms (Hamiltonian, SLICOT AB13DD),
 gain/phase margins, a dense grid over the load box.
 
 Seeds respect what :mod:`synth.analysis` proved: an odd number of real
 unstable controller poles (parity interlacing) and no integrator
-(:mod:`synth.fixed_seeds`).  The result is deterministic for a given ``seed``.
+(:mod:`synth.fixed.seeds`).  The result is deterministic for a given ``seed``.
 
 References
 ----------
@@ -59,11 +59,11 @@ import numpy as np
 
 from derive.errors import InfeasibleError, InputError, SystemTypeError
 
-from .fixed_certify import (certify_plant, controller_poles_report, hinf_norm,
+from synth.fixed.certify import (certify_plant, controller_poles_report, hinf_norm,
                             minimal_effort_bound, weighted_closed_loop)
-from .fixed_core import (controller_ss, spectral_abscissa, design_plant_set, frequency_data, grid_objective,
+from synth.fixed.core import (controller_ss, spectral_abscissa, design_plant_set, frequency_data, grid_objective,
                          load_box_plants, make_structure, theta_from_ss)
-from .fixed_seeds import closed_loop_abscissas, reduced_optimum_seeds, stabilising_seeds
+from synth.fixed.seeds import closed_loop_abscissas, reduced_optimum_seeds, stabilising_seeds
 
 __all__ = ["FixedStructureResult", "fixed_structure_search", "certify_fixed", "plant_optima",
            "PlantOptimum", "APPROACHES", "synth_fixed", "result_to_json", "register_synth_method",
@@ -148,7 +148,7 @@ class FixedStructureResult:
 
 def _resolve_weights(parameter_set, weights):
     if weights is None:
-        from .weights import default_weights
+        from synth.weights import default_weights
         return default_weights(parameter_set)
     for attr in ("W_S", "W_KS", "W_T"):
         if not hasattr(weights, attr):
@@ -166,7 +166,7 @@ def _check_parameter_set(ps):
 def certify_fixed(K, parameter_set, weights, plants=None, box_grid=(11, 12), with_margins=True):
     """certs, box = certify_fixed(K, ps, weights): exact certificates and the load-box sweep.
 
-    Returns a list of :class:`synth.fixed_certify.PlantCertificate` (one per
+    Returns a list of :class:`synth.fixed.certify.PlantCertificate` (one per
     design plant; the five cases first) and ``(stable, worst_abscissa)`` over a
     ``box_grid`` grid of the load box (eigenvalues of the full interconnection).
     """
@@ -175,7 +175,7 @@ def certify_fixed(K, parameter_set, weights, plants=None, box_grid=(11, 12), wit
     certs = [certify_plant(p.name, p.ss, K, weights, role=p.role,
                            with_margins=with_margins and p.role == "objective")
              for p in plants.plants]
-    from .fixed_core import closed_loop_matrix
+    from synth.fixed.core import closed_loop_matrix
     worst = -np.inf
     for _, G in load_box_plants(parameter_set, *box_grid):
         worst = max(worst, float(np.max(np.linalg.eigvals(closed_loop_matrix(G, K)).real)))
@@ -246,7 +246,7 @@ def fixed_structure_search(parameter_set, order=2, structure="tf", weights=None,
         Load-box certification grid (mass x height).
     reduced_seeds : bool
         Also start from the nominal full-order optimum reduced to ``order``
-        (:func:`synth.fixed_seeds.reduced_optimum_seeds`).
+        (:func:`synth.fixed.seeds.reduced_optimum_seeds`).
 
     Returns
     -------
@@ -284,8 +284,8 @@ def fixed_structure_search(parameter_set, order=2, structure="tf", weights=None,
             if not seeds:
                 raise
 
-    from .fixed_convex import convex_concave
-    from .fixed_local import polish
+    from synth.fixed.convex import convex_concave
+    from synth.fixed.local import polish
 
     def one_round(th, grid_k, history):
         fd = frequency_data(plants, weights, grid_k, w0)
@@ -370,15 +370,15 @@ def plant_optima(parameter_set, weights=None):
 
     Uses :func:`synth.riccati.hinfsyn_riccati` (verified bisection on SB10FD) on
     :func:`synth.weights.generalized_plant`; the level is re-checked here with
-    :func:`synth.fixed_certify.weighted_closed_loop` and AB13DD.  No single
+    :func:`synth.fixed.certify.weighted_closed_loop` and AB13DD.  No single
     controller of any order can have a worst case below max(gamma) over the
     cases: that maximum is the lower bound of the issue's target.
     """
     _check_parameter_set(parameter_set)
     weights = _resolve_weights(parameter_set, weights)
     from derive import linear_plant
-    from .riccati import hinfsyn_riccati
-    from .weights import generalized_plant
+    from synth.riccati import hinfsyn_riccati
+    from synth.weights import generalized_plant
 
     out = []
     for c in parameter_set.cases:
@@ -393,7 +393,7 @@ def plant_optima(parameter_set, weights=None):
 def result_to_json(res, parameter_set=None, case="nominal"):
     """data = result_to_json(res, parameter_set=None, case="nominal"): JSON-ready dict.
 
-    The schema of the other ``synth`` routes (:func:`synth.cli.synth_report`):
+    The schema of the other ``synth`` routes (:func:`validate.cli.synth_cmd.synth_report`):
     ``method`` ("fixed"), ``case``, ``gamma`` (= worst_case_gamma), ``gamma_checked``
     (the same, recomputed exactly by AB13DD), ``gamma_opt`` (None: the search has
     no optimality certificate), ``order``, ``closed_loop_stable`` (every design
@@ -406,8 +406,8 @@ def result_to_json(res, parameter_set=None, case="nominal"):
     """
     from derive import linear_plant, load_parameters
     from derive.controllers import controller_to_dict
-    from .analysis import parity_interlacing, performance_limits
-    from .fixed_core import closed_loop_matrix
+    from synth.analysis import parity_interlacing, performance_limits
+    from synth.fixed.core import closed_loop_matrix
 
     ps = parameter_set if parameter_set is not None else load_parameters()
     c = ps.case(case)

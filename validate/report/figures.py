@@ -23,7 +23,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .simulator import simulate  # noqa: E402
+from validate.simulator import simulate  # noqa: E402
 
 __all__ = ["plants_bode_figure", "tilt_response_figure", "singular_values_figure", "UNLIMITED_VOLTAGE"]
 

@@ -1,6 +1,6 @@
 """The paper's claims, one by one, each with a verdict and the number that decides it.
 
-``claims = evaluate_claims(report)`` for a :class:`validate.pipeline.RunReport`.
+``claims = evaluate_claims(report)`` for a :class:`validate.report.pipeline.RunReport`.
 
 Verdict rules (stated so that a reader can re-decide every line):
 

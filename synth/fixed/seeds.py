@@ -31,8 +31,8 @@ import scipy.optimize
 
 from derive.errors import InfeasibleError
 
-from .fixed_core import _poly_eval, controller_ss
-from .fixed_certify import controller_poles_report
+from synth.fixed.core import _poly_eval, controller_ss
+from synth.fixed.certify import controller_poles_report
 
 __all__ = ["plant_polynomials", "pole_placement_seed", "stabilising_seeds", "worst_abscissa", "closed_loop_abscissas",
            "parity_ok", "reduced_optimum_seeds"]
@@ -44,7 +44,7 @@ def plant_polynomials(G, w0):
     den = np.real(np.poly(np.linalg.eigvals(A)))[::-1]
     n = den.size - 1
     zs = 1.3 * np.exp(1j * np.linspace(0.2, 2.9, n + 1))
-    from .fixed_core import eval_weight
+    from synth.fixed.core import eval_weight
     import control as ct
     Gs = ct.ss(A, np.asarray(G.B) / w0, G.C, G.D)
     vals = eval_weight(Gs, zs) * _poly_eval(den, zs)
@@ -161,7 +161,7 @@ def _pd_seeds_from_order_one(struct, w0, plants, seed, count, margin, accept):
     """Seeds of the PD-like form: an order-1 stabiliser (b1 s + b0)/(s - c) times the roll-off
     f/(s + f), with f increased (10..1e4 w0) until every loop is stable (for f -> inf the loop
     tends to the order-1 loop, which is stable)."""
-    from .fixed_core import make_structure
+    from synth.fixed.core import make_structure
 
     s1 = make_structure("tf", 1)
     out = []
@@ -229,13 +229,13 @@ def reduced_optimum_seeds(struct, w0, plants, weights, margin=0.02, accept=1e-4)
     import control as ct
 
     try:
-        from .riccati import hinfsyn_riccati
-        from .weights import MixedSensitivityWeights, generalized_plant
+        from synth.riccati import hinfsyn_riccati
+        from synth.weights import MixedSensitivityWeights, generalized_plant
     except ImportError:  # pragma: no cover - synth routes absent
         return []
     if struct.name != "tf" or not isinstance(weights, MixedSensitivityWeights):
         return []
-    from .fixed_core import theta_from_ss
+    from synth.fixed.core import theta_from_ss
 
     Kfull = hinfsyn_riccati(generalized_plant(plants.plants[0].ss, weights)).K
     out = []

@@ -1,4 +1,4 @@
-"""Rendering of a :class:`validate.pipeline.RunReport`: ``results.json``, ``report.md``, figures.
+"""Rendering of a :class:`validate.report.pipeline.RunReport`: ``results.json``, ``report.md``, figures.
 
 ``write_run_outputs(report, claims, out_dir)`` writes everything into a fresh
 temporary directory beside ``out_dir`` and moves it into place only when it
@@ -23,8 +23,8 @@ from derive.io import atomic_replace_dir, atomic_write_text, dumps_json
 from derive.linearize import linear_plant
 from derive.paper import PRINTED_PLANTS
 
-from . import figures
-from .parallel import default_workers, executor
+from validate.report import figures
+from validate.parallel import default_workers, executor
 
 __all__ = ["results_dict", "summary_rows", "render_markdown", "write_run_outputs", "SUMMARY_HEADER"]
 

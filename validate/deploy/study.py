@@ -95,7 +95,7 @@ from derive.params import ParameterSet, VehicleParameters, load_parameters
 from derive.linearize import linear_plant
 from derive.casadi_model import dynamics_function, rk4_hold_function
 
-from .closed_loop import stability_tolerance
+from validate.closed_loop import stability_tolerance
 
 __all__ = [
     "METHODS", "ANTI_WINDUP", "DEFAULT_TS", "SamplingError", "SamplingWarning", "Float32Error",

@@ -20,7 +20,7 @@ from derive.controllers import controller_to_dict, load_controller, save_control
 from derive.errors import ReductionError
 from derive.io import dumps_json
 
-from .api import METHODS, reduce
+from reduce.api import METHODS, reduce
 
 __all__ = ["register", "run_reduce"]
 

@@ -27,8 +27,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.optimize
 
-from .fixed_core import responses
-from .fixed_seeds import closed_loop_abscissas
+from synth.fixed.core import responses
+from synth.fixed.seeds import closed_loop_abscissas
 
 __all__ = ["log_objective_and_gradient", "polish", "controller_pole_radius"]
 

@@ -44,8 +44,8 @@ from __future__ import annotations
 import cvxpy as cp
 import numpy as np
 
-from .fixed_core import grid_objective
-from .fixed_seeds import closed_loop_abscissas
+from synth.fixed.core import grid_objective
+from synth.fixed.seeds import closed_loop_abscissas
 
 __all__ = ["ConvexConcaveProblem", "convex_concave"]
 
@@ -143,7 +143,7 @@ def convex_concave(theta0, struct, w0, plants, fd, max_iter=40, rho=0.5, tol=1e-
     accepted iterate is stable on all design plants (eigenvalues checked) and
     has its controller poles below a tenth of the grid's top frequency.
     """
-    from .fixed_local import controller_pole_radius
+    from synth.fixed.local import controller_pole_radius
 
     pole_bound = 0.1 * float(np.max(np.abs(fd.zhat)))
     prob = ConvexConcaveProblem(struct, w0, plants, fd)

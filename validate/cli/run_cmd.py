@@ -16,9 +16,9 @@ import time
 from derive.io import dumps_json, progress
 from derive.params import load_parameters
 
-from .claims import evaluate_claims
-from .pipeline import run_pipeline
-from .report import SUMMARY_HEADER, summary_rows, write_run_outputs
+from validate.report.claims import evaluate_claims
+from validate.report.pipeline import run_pipeline
+from validate.report.writer import SUMMARY_HEADER, summary_rows, write_run_outputs
 
 __all__ = ["register", "DEFAULT_OUT"]
 
