@@ -19,7 +19,8 @@ from derive.controllers import load_controller, save_controller
 from derive.errors import FlywheelBikeError, InputError, SystemTypeError
 from derive.linearize import linear_plant
 from derive.params import load_parameters
-from validate import codegen, deploy
+from validate import deploy
+from validate.deploy import codegen
 from validate.cli import main
 
 TS = 0.01  # s, paper section 4.3

@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 
 from derive.controllers import load_controller
-from validate import codegen, deploy
+from validate import deploy
+from validate.deploy import codegen
 
 SKETCH = Path(__file__).resolve().parents[1] / "docs" / "arduino" / "flywheel_bike.ino"
 CXX = shutil.which("g++") or shutil.which("c++")
