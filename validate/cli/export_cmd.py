@@ -3,7 +3,7 @@
     flywheel-bike export --controller SPEC [--ts 0.01] [--method tustin|zoh]
                          [--prewarp W] [--anti-windup none|conditioning|observer]
                          [--u-max V] [--params FILE] [--out DIR]
-                         [--compute-delay S] [--simulate SECONDS]
+                         [--compute-delay S] [--simulate SECONDS] [--pil]
                          [--allow-unstable] [--json]
 
 Steps: load the controller (``derive.controllers.load_controller``), sample it
@@ -16,6 +16,12 @@ error), then write ``flywheel_bike_controller.h`` and ``.c``
 (:func:`validate.deploy.codegen.write_c`).  Nothing is written unless every check
 passes.  Warnings (collapsing margins) go to stderr.
 
+With ``--pil`` (processor in the loop, :mod:`validate.deploy.pil`; needs avr-gcc,
+avr-size and simavr) the realisation is first compiled for the ATmega328P
+and run in simavr on the tilt sequence of the sampled closed loop; the
+sampled-data checks then use ``--compute-delay`` plus the measured
+worst-case step time as the computation delay.
+
 JSON (``--json``; only JSON on stdout): ``controller``, ``spec``, ``ts``,
 ``method``, ``prewarp``, ``compute_delay``, ``anti_windup``, ``u_max``, ``files`` (paths written),
 ``section_layout`` and ``sections`` (one row per second-order section,
@@ -26,7 +32,9 @@ radius, stability flags, 1/||S||inf continuous and discrete), ``float32``
 (largest relative pole shift, spectral radius per case before/after
 rounding, problems), ``warnings`` and, with ``--simulate``, ``simulation``
 (per load case, continuous and sampled: upright, max_abs_alpha and
-final_abs_alpha in rad, saturated_fraction, max_abs_delta_dot in rad/s).
+final_abs_alpha in rad, saturated_fraction, max_abs_delta_dot in rad/s);
+with ``--pil``, ``pil`` (:meth:`validate.deploy.pil.PILResult.as_dict`, plus
+``compute_delay_given`` and ``compute_delay_measured`` in s).
 """
 
 from __future__ import annotations
@@ -42,6 +50,7 @@ from derive.params import load_parameters
 
 from validate.deploy import codegen
 from validate import deploy
+from validate.deploy import pil as _pil
 
 __all__ = ["register", "export_controller", "load_controller_spec"]
 
@@ -79,6 +88,10 @@ def register(subparsers):
     p.add_argument("--simulate", default=None, metavar="SECONDS",
                    help="also run the nonlinear vehicle from a 2 deg tilt for this long, continuous and "
                         "sampled (10 ms, sensor noise and quantisation) side by side")
+    p.add_argument("--pil", action="store_true",
+                   help="processor in the loop: compile for the ATmega328P, replay the sampled closed loop in "
+                        "simavr, compare with the host float32 emulation, measure cycles per step and avr-size; "
+                        "the measured step time is added to --compute-delay (needs avr-gcc and simavr)")
     p.add_argument("--json", action="store_true", help="print only JSON on stdout")
     p.set_defaults(func=_run)
 
@@ -96,7 +109,7 @@ def _pairs(z):
 
 def export_controller(spec, ts=deploy.DEFAULT_TS, method="tustin", prewarp=None, anti_windup="conditioning",
                       u_max=None, params=None, out=".", allow_unstable=False, write=True, simulate=None,
-                      compute_delay=0.0):
+                      compute_delay=0.0, pil=False):
     """``report, caught = export_controller("paper:ncfmr2", ts=0.01)``: the whole export, checked.
 
     Returns the JSON-ready report (a dict, the ``--json`` schema) and the
@@ -118,13 +131,17 @@ def export_controller(spec, ts=deploy.DEFAULT_TS, method="tustin", prewarp=None,
     u_max = params.nominal.U_max if u_max is None else u_max
     if not np.isfinite(u_max) or u_max <= 0:
         raise InputError(f"U_max must be positive and finite (V) but found {u_max!r}")
+    tools = _pil.find_toolchain() if pil else None  # a missing tool fails before any work
     name, K = load_controller_spec(spec) if isinstance(spec, str) else deploy.as_controller(spec)
     dc = deploy.discretize(K, ts, method, prewarp=prewarp, name=name)
+    pil_result, given_delay = None, compute_delay
+    if pil:
+        pil_result, compute_delay = _processor_in_the_loop(dc, params, u_max, anti_windup, compute_delay, tools)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", deploy.SamplingWarning)
         check = deploy.require_sampled_stability(deploy.sampled_closed_loop(dc, params, compute_delay),
                                                  allow_unstable)
-    real = deploy.sos_realization(dc, u_max=u_max, anti_windup=anti_windup)
+    real = deploy.sos_realization(dc, u_max=u_max, anti_windup=anti_windup) if pil_result is None else pil_result[1]
     f32 = deploy.check_float32(real, params, compute_delay=compute_delay)
     if simulate is not None:
         from derive.io import progress
@@ -161,6 +178,10 @@ def export_controller(spec, ts=deploy.DEFAULT_TS, method="tustin", prewarp=None,
         },
         "warnings": [str(w.message) for w in caught],
     }
+    if pil_result is not None:
+        report["pil"] = {**pil_result[0].as_dict(), "compute_delay_given": float(given_delay),
+                         "compute_delay_measured": pil_result[0].step_time_worst}
+        report["_pil_text"] = pil_result[0].text()
     if simulation is not None:
         report["simulation"] = {
             "t_final": simulate, "alpha0_deg": 2.0,
@@ -171,6 +192,19 @@ def export_controller(spec, ts=deploy.DEFAULT_TS, method="tustin", prewarp=None,
         }
         report["_simulation_rows"] = simulation
     return report, report["warnings"]
+
+
+def _processor_in_the_loop(dc, params, u_max, anti_windup, compute_delay, tools):
+    """``(result, real), delay = ...``: :func:`validate.deploy.pil.processor_in_the_loop`; delay = given + measured."""
+    from derive.io import progress
+    real = deploy.sos_realization(dc, u_max=u_max, anti_windup=anti_windup)
+    progress(f"processor in the loop: {real.name} on the simulated {_pil.MCU} (avr-gcc, simavr) ...")
+    res = _pil.processor_in_the_loop(real, params, compute_delay=compute_delay, tools=tools)
+    total = float(compute_delay) + res.step_time_worst
+    if total >= dc.ts:
+        raise _pil.PILError(f"--compute-delay {compute_delay:g} s plus the measured worst step "
+                            f"{res.step_time_worst:.6g} s = {total:.6g} s is not below Ts = {dc.ts:g} s")
+    return (res, real), total
 
 
 def _run_dict(run):
@@ -199,6 +233,11 @@ def _human(report):
         out.append(f"Nonlinear vehicle, 2 deg initial tilt, {report['simulation']['t_final']:g} s "
                    f"(continuous: no noise, no anti-windup; sampled: the exported code):")
         out.append(deploy.format_upright_table(report["_simulation_rows"]))
+    if "_pil_text" in report:
+        p = report["pil"]
+        out.append(report["_pil_text"])
+        out.append(f"  sampled checks above use compute delay {report['compute_delay']:.6g} s = "
+                   f"{p['compute_delay_given']:g} s given + {p['compute_delay_measured']:.6g} s measured")
     for path in report["files"]:
         out.append(f"wrote {path}")
     return "\n".join(out)
@@ -213,10 +252,11 @@ def _run(args):
     report, warns = export_controller(args.controller, ts=ts, method=args.method, prewarp=prewarp,
                                       anti_windup=args.anti_windup, u_max=u_max, params=params,
                                       out=args.out, allow_unstable=args.allow_unstable,
-                                      simulate=args.simulate, compute_delay=delay)
+                                      simulate=args.simulate, compute_delay=delay, pil=args.pil)
     for w in warns:
         print(f"flywheel-bike export: warning: {w}", file=sys.stderr)
     human = _human(report)
     report.pop("_simulation_rows", None)
+    report.pop("_pil_text", None)
     print(dumps_json(report) if args.json else human)
     return 0
