@@ -152,14 +152,17 @@ def _check_params(params):
     return params
 
 
-def _sampled_gate(plant, controller, Ts):
+def _sampled_gate(plant, controller, Ts, compute_delay=0.0):
     """Linear gate of the sampled loop: ZOH plant + Tustin controller, spectral radius < 1.
 
     Returns (gate, t_tail, ("discrete", Phi), C_d, D_d), Phi the discrete
     closed loop; t_tail is 10 time constants of its slowest decaying mode.
+    With a compute delay the plant is :func:`validate.deploy.sampled_plant`'s
+    (the held U is a state after the plant's three).
     """
     import control as ct
-    pd = ct.sample_system(plant, Ts, method="zoh")
+    from validate.deploy import sampled_plant
+    pd = sampled_plant(plant, Ts, compute_delay)
     kd = ct.sample_system(controller, Ts, method="tustin")
     A, B, C = (np.asarray(m, float) for m in (pd.A, pd.B, pd.C))
     Ak, Bk, Ck, Dk = (np.asarray(m, float) for m in (kd.A, kd.B, kd.C, kd.D))
@@ -193,23 +196,25 @@ def _recovered(res, phi, cu, du, umax, t_e, nk, settle_window, n_tail=N_TAIL):
     """Apply rules 2-3 of the module docstring to a batch SimulationResult; bool array."""
     band = ALPHA_BAND_DEG * DEG
     nb = res.n_batch
+    nd = phi.shape[0] - 3 - nk  # 1 with a compute delay: the held U
     ok = ~res.diverged
     window = res.time >= res.time[-1] - settle_window
     with np.errstate(invalid="ignore"):
         ok &= np.all(np.abs(res.alpha[:, window]) < band, axis=1)
     z = np.vstack([res.alpha[:, -1], res.alpha_dot[:, -1], res.delta_dot[:, -1],
+                   *([res.held_voltage] if nd else []),
                    res.controller_state.T if nk else np.zeros((0, nb))])
     z = np.where(np.isfinite(z), z, 0.0)
     w_max = umax / t_e
     for _ in range(n_tail + 1):
-        u = np.ravel((cu @ z[3:] if nk else 0.0) - du * z[0])
+        u = np.ravel((cu @ z[3 + nd:] if nk else 0.0) - du * z[0])
         ok &= (np.abs(z[0]) < band) & (np.abs(u) < umax) & (np.abs(z[2]) <= w_max)
         z = phi @ z
     return ok
 
 
 def recoverable_tilt(controller, params=None, sampled=False, Ts=0.01, t_sim=30.0, settle_window=5.0,
-                     upper_deg=20.0, batch=16, tol_deg=TILT_TOLERANCE_DEG, simulator=None):
+                     upper_deg=20.0, batch=16, tol_deg=TILT_TOLERANCE_DEG, simulator=None, compute_delay=0.0):
     """``r = recoverable_tilt(controller, params=None, sampled=False, t_sim=30.0)``.
 
     Parameters
@@ -233,6 +238,8 @@ def recoverable_tilt(controller, params=None, sampled=False, Ts=0.01, t_sim=30.0
         Final bracket width (deg).
     simulator : ClosedLoopSimulator, optional
         Reuse a built simulator (its controller must be ``controller``).
+    compute_delay : float
+        Sampled only: sample instant to new U (s), see :class:`ClosedLoopSimulator`.
 
     Returns
     -------
@@ -252,7 +259,7 @@ def recoverable_tilt(controller, params=None, sampled=False, Ts=0.01, t_sim=30.0
     Ak, Bk, Ck, Dk = check_siso(controller, "controller")
     nk = Ak.shape[0]
     if sampled:
-        gate, t_tail, acl, Ck, Dk = _sampled_gate(plant, controller, Ts)
+        gate, t_tail, acl, Ck, Dk = _sampled_gate(plant, controller, Ts, compute_delay)
     else:
         lin = analyze_closed_loop(plant, controller)
         gate = "stable" if lin.stable else ("marginal" if lin.marginal else "unstable")
@@ -260,9 +267,12 @@ def recoverable_tilt(controller, params=None, sampled=False, Ts=0.01, t_sim=30.0
         t_tail = 10.0 / slow
     if gate == "unstable":
         return RecoverableTilt(0.0, 0.0, gate, 0.0, 0.0, 0, bool(sampled))
-    sim = simulator or ClosedLoopSimulator(controller, sampled=sampled, Ts=Ts)
+    sim = simulator or ClosedLoopSimulator(controller, sampled=sampled, Ts=Ts, compute_delay=compute_delay)
     if sim.controller is not controller:
         raise InputError("simulator: expected a ClosedLoopSimulator built for this controller")
+    if sim.compute_delay != compute_delay:
+        raise InputError(f"simulator: expected a ClosedLoopSimulator with compute delay {compute_delay} s but "
+                         f"found {sim.compute_delay} s")
     if not sampled:
         # The tail continues the simulated state, so it uses the integrated controller
         # (identical to ``controller`` unless fast stable modes were residualised).
@@ -491,7 +501,8 @@ def _cached_limit(params, horizon, intervals):
     return physical_limit(params, horizon=horizon, intervals=intervals)
 
 
-def recovery_cases(controller, params=None, sampled=False, t_sim=30.0, horizon=3.0, intervals=60, progress=None):
+def recovery_cases(controller, params=None, sampled=False, t_sim=30.0, horizon=3.0, intervals=60, progress=None,
+                   compute_delay=0.0):
     """``cases = recovery_cases(controller, params=None)``: :class:`RecoveryCase` for every load case.
 
     The physical limit depends only on the vehicle and is cached per
@@ -503,12 +514,13 @@ def recovery_cases(controller, params=None, sampled=False, t_sim=30.0, horizon=3
         params = load_parameters()
     if not isinstance(params, ParameterSet):
         raise SystemTypeError(f"params: expected a ParameterSet but found {type(params).__name__}")
-    sim = ClosedLoopSimulator(controller, sampled=sampled)
+    sim = ClosedLoopSimulator(controller, sampled=sampled, compute_delay=compute_delay)
     out = []
     for c in params.cases:
         if progress:
             progress(f"recoverable tilt and physical limit: {c.name}")
-        rec = recoverable_tilt(controller, c.parameters, sampled=sampled, t_sim=t_sim, simulator=sim)
+        rec = recoverable_tilt(controller, c.parameters, sampled=sampled, t_sim=t_sim, simulator=sim,
+                               compute_delay=compute_delay)
         lim = _cached_limit(c.parameters, float(horizon), int(intervals))
         out.append(RecoveryCase(c.name, rec, lim))
     return tuple(out)

@@ -18,7 +18,10 @@ Two controller implementations:
   z = [x, x_k] integrated together;
 * ``sampled=True``: as on the paper's Arduino: the controller is discretised
   by Tustin's rule at Ts (default 10 ms), U is held by a zero-order hold over
-  each sample, and the plant is integrated between samples.
+  each sample, and the plant is integrated between samples.  With
+  ``compute_delay`` tau > 0 (sensor read and computation, e.g. measured on
+  the processor, :mod:`validate.deploy.pil`) the previous U stays on for tau
+  after each sample instant; the held U is then one more state, last in z.
 
 The integrator is a fixed-step classical Runge-Kutta method (RK4) built as a
 named casadi.Function and chained with ``Function.mapaccum``; a batch of
@@ -131,6 +134,8 @@ class SimulationResult:
     step : float
         Integration step (s).
     sampled : bool
+    held_voltage : ndarray (n_batch,) or None
+        With a compute delay: the U still applied for that delay after t_final.
     """
 
     time: np.ndarray
@@ -143,6 +148,7 @@ class SimulationResult:
     diverged: np.ndarray
     step: float
     sampled: bool
+    held_voltage: np.ndarray | None = None
 
     @property
     def final_state(self):
@@ -284,6 +290,9 @@ class ClosedLoopSimulator:
         h = Ts / m with h <= 1 ms and h * max|lambda| <= 1, lambda over the
         eigenvalues of A_k and of the nominal closed loop (continuous mode;
         plant only when sampled).
+    compute_delay : float
+        Sampled only: time (s) from the sample instant to the new U,
+        0 <= tau < Ts; the previous U is held until then.
     jit : bool
         Generate C code for the batch integrator (casadi.CodeGenerator),
         compile it with the system C compiler (``cc -O3``) into a cache
@@ -297,7 +306,7 @@ class ClosedLoopSimulator:
     with the same horizon are cheap.
     """
 
-    def __init__(self, controller, sampled=False, Ts=0.01, step=None, jit=True):
+    def __init__(self, controller, sampled=False, Ts=0.01, step=None, jit=True, compute_delay=0.0):
         _controller_matrices(controller)
         self.full_controller = controller
         controller, self.residualised_poles, self.residualisation_error = residualise_fast_modes(controller)
@@ -311,6 +320,12 @@ class ClosedLoopSimulator:
         self._K, self._T = sparse_realisation(controller)
         self.sampled = bool(sampled)
         self.Ts = float(Ts)
+        if not (isinstance(compute_delay, (int, float)) and 0.0 <= compute_delay < self.Ts):
+            raise InputError(f"compute_delay: expected 0 <= delay < Ts = {self.Ts} s but found {compute_delay!r}")
+        if compute_delay and not self.sampled:
+            raise InputError("compute_delay: a computation delay needs the sampled controller (sampled=True)")
+        self.compute_delay = float(compute_delay)
+        self._nd = 1 if self.compute_delay > 0 else 0  # the held U as an extra state
         self.nk = Ak.shape[0]
         self.jit = bool(jit)
         nominal = load_parameters().nominal
@@ -345,7 +360,7 @@ class ClosedLoopSimulator:
         """casadi.Function ``flywheel_bike_sample(z, p, umax, tau, n) -> (z_next, u, sat)`` over one Ts."""
         nk, h, m = self.nk, self.step, self.substeps
         nz = 3 + nk
-        z = ca.SX.sym("z", nz)
+        z = ca.SX.sym("z", nz + self._nd)
         p = ca.SX.sym("p", NP)
         umax = ca.SX.sym("umax")
         tau = ca.SX.sym("tau_d")
@@ -359,7 +374,7 @@ class ClosedLoopSimulator:
                 Ad = Bd = Cd = np.zeros((0, 0))
                 Dd = Dk
             e = -(z[0] + n)
-            xk = z[3:]
+            xk = z[3:3 + nk]
             u_raw = (ca.mtimes(ca.DM(Cd), xk) + Dd[0, 0] * e) if nk else Dd[0, 0] * e
             u = _sat(u_raw, umax)
             f = disturbed_dynamics_function()
@@ -368,11 +383,21 @@ class ClosedLoopSimulator:
             rhs = ca.Function("plant_held_u", [xs, p, us, tau, n], [f(xs, us, tau, p)])
             step = _rk4_step(lambda zz, pp, uu, tt, nn: rhs(zz, pp, uu, tt, nn), 3, h, "flywheel_bike_rk4_plant")
             x = z[:3]
-            for _ in range(m):
-                x = step(x, p, u, tau, n)
+            if self._nd:  # the previous U for the delay, then the new one for the rest of the period
+                for span, held in ((self.compute_delay, z[3 + nk]), (self.Ts - self.compute_delay, u)):
+                    k = max(1, int(math.ceil(span / h - 1e-9)))
+                    part = _rk4_step(lambda zz, pp, uu, tt, nn: rhs(zz, pp, uu, tt, nn), 3, span / k,
+                                     "flywheel_bike_rk4_plant_held")
+                    for _ in range(k):
+                        x = part(x, p, held, tau, n)
+            else:
+                for _ in range(m):
+                    x = step(x, p, u, tau, n)
             parts = [x]
             if nk:
                 parts.append(ca.mtimes(ca.DM(Ad), xk) + ca.DM(Bd) * e)
+            if self._nd:
+                parts.append(u)
             znext = ca.vertcat(*parts)
             satd = ca.if_else(ca.fabs(u_raw) >= umax, 1.0, 0.0)
         else:
@@ -513,26 +538,28 @@ class ClosedLoopSimulator:
                 raise SystemTypeError(f"noise: expected SensorNoise but found {type(noise).__name__}")
             rng = np.random.default_rng(noise.seed)
             nseq = math.radians(noise.bias_deg) + math.radians(noise.std_deg) * rng.standard_normal((nb, nsamp))
-        z0 = np.hstack([x0, xk])
+        z0 = np.hstack([x0, xk, np.zeros((nb, self._nd))])  # no voltage before the first sample
 
         n_rec = nsamp // record_every
         fn = self._integrator(n_rec, record_every, nb, parallel or "serial")
         out = fn(z0.T, P.T, umax[None, :], tau[None, :], nseq.reshape(1, -1))
-        nz = 3 + self.nk
+        nz = 3 + self.nk + self._nd
         Z = np.asarray(out[0]).reshape(nz, nb, n_rec)
         Uo = np.asarray(out[1]).reshape(nb, n_rec)
         satfrac = np.asarray(out[2]).reshape(nb) / nsamp
         Zfull = np.concatenate([z0.T[:, :, None], Z], axis=2)  # (nz, nb, n_rec + 1)
         zf = Zfull[:, :, -1]
         with np.errstate(invalid="ignore", over="ignore"):
-            u_last = np.clip((self._Cu @ zf[3:] if self.nk else 0.0) - self._Du * zf[0], -umax, umax).reshape(nb)
+            u_last = np.clip((self._Cu @ zf[3:3 + self.nk] if self.nk else 0.0) - self._Du * zf[0], -umax,
+                             umax).reshape(nb)
         Ufull = np.concatenate([Uo, u_last[:, None]], axis=1)
         diverged = ~np.all(np.isfinite(Zfull), axis=(0, 2))
         t = np.arange(n_rec + 1) * (record_every * self.Ts)
         return SimulationResult(time=_ro(t), alpha=_ro(Zfull[0]), alpha_dot=_ro(Zfull[1]),
                                 delta_dot=_ro(Zfull[2]), U=_ro(Ufull),
-                                controller_state=_ro((self._T @ zf[3:]).T if self.nk else zf[3:].T), saturated_fraction=_ro(satfrac),
-                                diverged=np.array(diverged, dtype=bool), step=self.step, sampled=self.sampled)
+                                controller_state=_ro((self._T @ zf[3:3 + self.nk]).T if self.nk else zf[3:3].T), saturated_fraction=_ro(satfrac),
+                                diverged=np.array(diverged, dtype=bool), step=self.step, sampled=self.sampled,
+                                held_voltage=_ro(zf[3 + self.nk]) if self._nd else None)
 
 
 def _cache_dir():

@@ -1,18 +1,24 @@
 """``flywheel-bike validate``: one controller on every load case, linear and nonlinear.
 
-``flywheel-bike validate --controller SPEC [--params FILE] [--json]``
+``flywheel-bike validate --controller SPEC [--params FILE] [--sampled [--compute-delay S] [--pil]] [--json]``
 
 For each load case of the parameter file: every pole of the interconnection,
 stability, margins, H-infinity norms beside the limits of performance that
 hold for every stabilising controller (:func:`synth.analysis.performance_limits`),
 the recoverable tilt of the saturated nonlinear loop and the physical limit
 (:mod:`validate.recoverable`); then robust stability over the continuous
-load box (:mod:`validate.robustness`).
+load box (:mod:`validate.robustness`).  With ``--sampled`` the nonlinear
+checks hold U for ``--compute-delay`` after each sample instant; ``--pil``
+adds the worst step time measured on the simulated ATmega328P
+(:mod:`validate.deploy.pil`, the code ``export`` writes at Ts: Tustin,
+conditioning anti-windup, or none where conditioning does not apply).
 
 JSON schema (``--json``; non-finite numbers as the strings "inf", "-inf", "nan")::
 
     {"controller": NAME, "source": SPEC, "order": n_k, "parameters": FILE,
-     "sampled": bool, "Ts": s,
+     "sampled": bool, "Ts": s, "compute_delay": s,
+     "pil": (only with --pil) {... PILResult.as_dict() ..., "anti_windup", "compute_delay_given",
+             "compute_delay_measured"},
      "cases": {CASE: {"poles": [[re, im], ...], "max_real_pole", "stable", "marginal",
                       "axis_poles", "max_real_pole_off_axis", "io": null or {"gain_margin_db",
                       "phase_margin_deg", "disk_margin", "S_inf", "T_inf", "KS_inf", "hidden_residue"},
@@ -77,15 +83,17 @@ class ValidationReport:
     Ts: float
     cases: tuple
     box: BoxResult
+    compute_delay: float = 0.0
 
     def as_dict(self):
         return {"controller": self.controller, "source": self.source, "order": self.order,
                 "parameters": self.parameters, "sampled": self.sampled, "Ts": self.Ts,
+                "compute_delay": self.compute_delay,
                 "cases": {c.case: c.as_dict() for c in self.cases}, "box": self.box.as_dict()}
 
 
 def validate_controller(controller, parameter_set=None, name="controller", source="", sampled=False, Ts=0.01,
-                        box_samples=512, seed=0, t_sim=30.0, report_progress=None):
+                        box_samples=512, seed=0, t_sim=30.0, report_progress=None, compute_delay=0.0):
     """``rep = validate_controller(K, parameter_set=None, name="R15")``: everything ``flywheel-bike validate`` reports.
 
     Parameters
@@ -104,6 +112,8 @@ def validate_controller(controller, parameter_set=None, name="controller", sourc
         Simulation horizon of the recoverable-tilt rule (s).
     report_progress : callable, optional
         Called with a message before each long step (e.g. derive.io.progress).
+    compute_delay : float
+        Sampled only: U is held for this long (s) after each sample instant.
 
     Returns
     -------
@@ -119,13 +129,14 @@ def validate_controller(controller, parameter_set=None, name="controller", sourc
     for c in ps.cases:
         plant = linear_plant(c.parameters, c.name).ss
         linear.append((analyze_closed_loop(plant, controller, c.name), performance_limits(plant)))
-    recov = recovery_cases(controller, ps, sampled=sampled, t_sim=t_sim, progress=say)
+    recov = recovery_cases(controller, ps, sampled=sampled, t_sim=t_sim, progress=say, compute_delay=compute_delay)
     say(f"validate {name}: robust stability over the load box ({box_samples} samples)")
     box = robust_stability_box(controller, nominal=ps.nominal, samples=box_samples, seed=seed)
     cases = tuple(ValidationCase(lin.case, lin, lim.sensitivity_peak_min, lim.complementary_peak_min,
                                  lim.effort_min, rec)
                   for (lin, lim), rec in zip(linear, recov))
-    return ValidationReport(name, source, int(controller.nstates), ps.source, bool(sampled), float(Ts), cases, box)
+    return ValidationReport(name, source, int(controller.nstates), ps.source, bool(sampled), float(Ts), cases, box,
+                            float(compute_delay))
 
 
 def register(subparsers):
@@ -142,6 +153,12 @@ def register(subparsers):
     p.add_argument("--sampled", action="store_true",
                    help="nonlinear checks with the controller sampled at Ts (Tustin, ZOH) instead of continuous")
     p.add_argument("--Ts", type=float, default=0.01, help="sampling period in s (default 0.01)")
+    p.add_argument("--compute-delay", type=float, default=0.0, dest="compute_delay", metavar="SECONDS",
+                   help="with --sampled: time from the sample instant to the new U (sensor read + computation), "
+                        "0 <= delay < Ts; default 0")
+    p.add_argument("--pil", action="store_true",
+                   help="with --sampled: add the worst step time of the exported code measured on the simulated "
+                        "ATmega328P (avr-gcc, simavr) to --compute-delay")
     p.add_argument("--box-samples", type=int, default=512, help="load-box samples (default 512)")
     p.add_argument("--seed", type=int, default=0, help="seed of the load-box sampling (default 0)")
     p.set_defaults(func=_run)
@@ -158,7 +175,8 @@ def _fmt(x, spec=".4g"):
 def _human(rep):
     out = [f"Controller {rep.controller} ({rep.source}), order {rep.order}; parameters {rep.parameters}",
            f"Nonlinear checks: {'sampled at Ts = %g s (Tustin, ZOH)' % rep.Ts if rep.sampled else 'continuous controller'}, "
-           f"|U| <= U_max",
+           + (f"compute delay {rep.compute_delay:.6g} s, " if rep.compute_delay else "")
+           + "|U| <= U_max",
            ""]
     head = ("case", "max Re pole", "stable", "GM dB", "PM deg", "disk", "|S|inf", "|T|inf", "|KS|inf V/rad",
             "(min |KS|)", "recov deg", "limit deg", "fraction")
@@ -201,10 +219,47 @@ def _run(args):
         raise InputError(f"--box-samples: expected an integer >= 1 but found {args.box_samples}")
     if not (math.isfinite(args.Ts) and args.Ts > 0):
         raise InputError(f"--Ts: expected a positive sampling period in s but found {args.Ts}")
+    delay = args.compute_delay
+    if (delay or args.pil) and not args.sampled:
+        raise InputError("--compute-delay and --pil apply to the sampled controller: add --sampled")
+    if not (math.isfinite(delay) and 0 <= delay < args.Ts):
+        raise InputError(f"--compute-delay: expected 0 <= delay < Ts = {args.Ts:g} s but found {delay}")
+    tools = None
+    if args.pil:
+        from validate.deploy import pil
+        tools = pil.find_toolchain()  # a missing tool fails before any work
     ps = load_parameters(args.params)
     K = load_controller(args.controller)
+    pil_info = None
+    if args.pil:
+        res, scheme = _measure_step(K, ps, args.Ts, tools)
+        pil_info = {**res.as_dict(), "anti_windup": scheme, "compute_delay_given": delay,
+                    "compute_delay_measured": res.step_time_worst}
+        delay += res.step_time_worst
+        if delay >= args.Ts:
+            raise InputError(f"--compute-delay {pil_info['compute_delay_given']:g} s plus the measured worst step "
+                             f"{res.step_time_worst:.6g} s = {delay:.6g} s is not below Ts = {args.Ts:g} s")
     rep = validate_controller(K.ss, ps, name=K.name, source=str(args.controller), sampled=args.sampled, Ts=args.Ts,
-                              box_samples=args.box_samples, seed=args.seed, report_progress=progress)
-    text = dumps_json(rep.as_dict()) if args.json else _human(rep)
+                              box_samples=args.box_samples, seed=args.seed, report_progress=progress,
+                              compute_delay=delay)
+    if args.json:
+        text = dumps_json({**rep.as_dict(), **({"pil": pil_info} if pil_info else {})})
+    else:
+        text = _human(rep) + (f"\n{res.text()}\n  (anti-windup {scheme}; the nonlinear checks use compute delay "
+                              f"{delay:.6g} s = {pil_info['compute_delay_given']:g} s given + "
+                              f"{res.step_time_worst:.6g} s measured)" if pil_info else "")
     sys.stdout.write(text + "\n")
     return 0
+
+
+def _measure_step(K, ps, Ts, tools):
+    """``res, scheme = _measure_step(K, ps, Ts, tools)``: processor in the loop of the code export writes at Ts."""
+    from validate import deploy
+    from validate.deploy import pil
+    dc = deploy.discretize(K.ss, Ts, "tustin", name=K.name)
+    try:
+        real, scheme = deploy.sos_realization(dc, u_max=ps.nominal.U_max, anti_windup="conditioning"), "conditioning"
+    except InputError:  # conditioning needs D != 0 and minimum-phase zeros; the step without it
+        real, scheme = deploy.sos_realization(dc, u_max=ps.nominal.U_max, anti_windup="none"), "none"
+    progress(f"processor in the loop: {K.name} on the simulated {pil.MCU} (avr-gcc, simavr) ...")
+    return pil.processor_in_the_loop(real, ps, tools=tools), scheme
