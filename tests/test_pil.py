@@ -182,11 +182,19 @@ def test_avr_outputs_equal_the_host_float32_emulation(request, which, params):
 
 
 @needs_avr
-def test_a_60th_order_controller_fits_the_ram(tmp_path):
-    # measured: 30 sections take 1482 B of the 2048 B (coefficient tables in .data)
+def test_a_60th_order_controller_fits_and_its_30_sections_run_bit_exact(params):
+    # measured: 30 sections take 1482 B of the 2048 B (coefficient tables in .data), 67k cycles per step;
+    # a stable controller cannot stabilise the vehicle (parity interlacing): the replay stops when it falls
     real = deploy.sos_realization(deploy.discretize(_random_controller(60), TS, name="random60"), anti_windup="none")
-    size, _ = pil.measure_size(real, tmp_path)
-    assert size.data >= 30 * 9 * 4 and size.ram <= pil.RAM_BYTES and not size.problems
+    res = pil.processor_in_the_loop(real, params)
+    assert res.size.data >= 30 * 9 * 4 and res.size.ram <= pil.RAM_BYTES and not res.size.problems
+    tilt, run = pil.replay_tilt(real, params)
+    assert res.steps == tilt.size < 600 and not run.upright
+    assert np.max(np.abs(run.alpha[:res.steps])) <= math.pi < np.max(np.abs(run.alpha))
+    u_host, _ = deploy.simulate_float32(real, res.tilt)
+    assert int(np.max(pil.ulp_distance(res.u_avr, u_host))) == res.max_ulps <= 1
+    assert res.saturated_steps > 0
+    assert res.cycles_worst > 20 * 2000  # about 30 times a one-section step
 
 
 @needs_avr

@@ -124,8 +124,8 @@ def replay_tilt(real, params=None, t_final=DEFAULT_REPLAY_S, sensor=deploy.Senso
                                   compute_delay=compute_delay)
     n = int(round(t_final / real.ts))
     fell = np.flatnonzero(~np.isfinite(run.alpha) | (np.abs(run.alpha) > math.pi))
-    if fell.size:
-        n = min(n, max(int(fell[0]) - 1, 0))
+    if fell.size:  # fallen over: alpha[fell[0]] is the first state past the limit, no sample from it
+        n = min(n, int(fell[0]))
     rng = np.random.default_rng(sensor.seed)
     tilt = np.array([sensor.measure(a, rng) for a in run.alpha[:n]], np.float32)
     u, _ = deploy.simulate_float32(real, tilt)
