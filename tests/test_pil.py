@@ -159,6 +159,7 @@ def test_timer_counts_cpu_cycles_including_overflows(tmp_path):
 
 @needs_avr
 @pytest.mark.slow
+@pytest.mark.filterwarnings("ignore:Solution may be inaccurate:UserWarning")  # cvxpy, inside the fixed:2 design
 @pytest.mark.parametrize("which", ["ncfmr2_real", "fixed2_real"])
 def test_avr_outputs_equal_the_host_float32_emulation(request, which, params):
     real = request.getfixturevalue(which)
