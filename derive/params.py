@@ -2,7 +2,8 @@
 
 A parameter file is TOML with a ``[parameters]`` table (the nominal vehicle)
 and any number of ``[[load_case]]`` tables, each with a ``name``, a
-``description`` and overrides of parameter values.  The default file,
+``description`` and overrides of parameter values, and an optional
+``[tolerance]`` table (:mod:`derive.tolerance`).  The default file,
 shipped inside the package, holds Table 1 of Vu & Nguyen (2021) and the
 four load cases of its section 3.2.
 
@@ -25,6 +26,7 @@ from importlib import resources
 from pathlib import Path
 
 from .errors import ParameterError
+from .tolerance import NO_TOLERANCES, tolerances_from_dict
 
 __all__ = [
     "PARAMETER_NAMES",
@@ -124,6 +126,8 @@ class ParameterSet:
     source: str
     nominal: VehicleParameters
     cases: tuple
+    #: The ``[tolerance]`` table (:class:`derive.tolerance.Tolerances`); exact when absent.
+    tolerance: object = NO_TOLERANCES
 
     def case(self, name):
         """The :class:`LoadCase` called ``name``."""
@@ -222,8 +226,8 @@ def parameters_from_dict(data, source="<dict>"):
     if not isinstance(data, dict):
         raise ParameterError([f"expected a table at top level but found {type(data).__name__}"], source)
     for key in data:
-        if key not in ("parameters", "load_case"):
-            problems.append(f"{key}: unknown top-level key; expected 'parameters' and 'load_case'")
+        if key not in ("parameters", "load_case", "tolerance"):
+            problems.append(f"{key}: unknown top-level key; expected 'parameters', 'load_case' and 'tolerance'")
     base = data.get("parameters")
     if base is None:
         problems.append("parameters: missing table [parameters]")
@@ -264,6 +268,8 @@ def parameters_from_dict(data, source="<dict>"):
         if not _check_values(base, "parameters"):
             problems += _physical_problems(merged, where)
         parsed_cases.append((name, desc, overrides))
+    tolerance, tol_problems = tolerances_from_dict(data.get("tolerance"), PARAMETER_NAMES)
+    problems += tol_problems
 
     if problems:
         raise ParameterError(problems, source)
@@ -273,4 +279,4 @@ def parameters_from_dict(data, source="<dict>"):
     for name, desc, overrides in parsed_cases:
         params = dataclasses.replace(nominal, **{k: float(v) for k, v in overrides.items()})
         cases.append(LoadCase(name, desc, params, tuple(sorted((k, float(v)) for k, v in overrides.items()))))
-    return ParameterSet(source, nominal, tuple(cases))
+    return ParameterSet(source, nominal, tuple(cases), tolerance)

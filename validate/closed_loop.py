@@ -71,6 +71,8 @@ __all__ = [
     "closed_loop_system",
     "closed_loop_poles",
     "stability_tolerance",
+    "SpectrumClass",
+    "classify_spectrum",
     "loop_margins",
     "hinf_norm",
     "analyze_closed_loop",
@@ -416,6 +418,42 @@ class ClosedLoopAnalysis:
         }
 
 
+@dataclass(frozen=True)
+class SpectrumClass:
+    """Stability class of a continuous-time state matrix (see :func:`classify_spectrum`)."""
+
+    poles: np.ndarray
+    max_real: float
+    stable: bool
+    tolerance: float
+    axis_poles: int
+    max_real_off_axis: float
+    marginal: bool
+
+
+def classify_spectrum(A):
+    """``sc = classify_spectrum(A_cl)``: strict stability, axis poles and marginality of every eigenvalue.
+
+    The predicate of :class:`ClosedLoopAnalysis`: stable when every real
+    part is below ``-stability_tolerance(A)``; *marginal* when not stable,
+    the poles within the tolerance of the axis are semisimple and every
+    other pole is in the open left half-plane.  No norms, so it is cheap
+    enough for many parameter sets.
+    """
+    A = np.asarray(A, float)
+    poles = np.linalg.eigvals(A)
+    poles = poles[np.lexsort((-poles.imag, -poles.real))]
+    tol = stability_tolerance(A)
+    mrp = float(np.max(poles.real))
+    stable = bool(mrp < -tol)
+    on_axis = np.abs(poles.real) <= tol
+    n_axis = int(np.count_nonzero(on_axis))
+    off = poles.real[~on_axis]
+    mrp_off = float(np.max(off)) if off.size else -math.inf
+    marginal = bool(not stable and n_axis and mrp_off < 0 and _semisimple(A, poles[on_axis], tol))
+    return SpectrumClass(poles, mrp, stable, tol, n_axis, mrp_off, marginal)
+
+
 def _semisimple(A, axis_poles, tol):
     """Whether the eigenvalues ``axis_poles`` of A (clustered within tol) are semisimple.
 
@@ -540,18 +578,12 @@ def analyze_closed_loop(plant, controller, case="plant"):
     ClosedLoopAnalysis
     """
     sys = closed_loop_system(plant, controller)
-    poles = np.linalg.eigvals(sys.A)
-    poles = poles[np.lexsort((-poles.imag, -poles.real))]
-    tol = stability_tolerance(sys.A)
-    mrp = float(np.max(poles.real))
-    stable = bool(mrp < -tol)
+    sc = classify_spectrum(sys.A)
+    poles, tol, mrp, stable, n_axis, mrp_off = sc.poles, sc.tolerance, sc.max_real, sc.stable, sc.axis_poles, \
+        sc.max_real_off_axis
     nan, inf = math.nan, math.inf
-    on_axis = np.abs(poles.real) <= tol
-    n_axis = int(np.count_nonzero(on_axis))
-    off = poles.real[~on_axis]
-    mrp_off = float(np.max(off)) if off.size else -inf
     if not stable:
-        marginal = bool(n_axis and mrp_off < 0 and _semisimple(sys.A, poles[on_axis], tol))
+        marginal = sc.marginal
         io = _io_analysis(sys, plant, controller, tol) if marginal else None
         return ClosedLoopAnalysis(case, tuple(complex(p) for p in poles), mrp, False, tol,
                                   nan, nan, nan, nan, 0.0, inf, inf, inf, n_axis, mrp_off, marginal, io)

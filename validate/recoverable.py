@@ -71,14 +71,15 @@ import scipy.linalg as sla
 
 from derive.casadi_model import dynamics_function, rk4_hold_function
 from derive.errors import InputError, SystemTypeError
-from derive.linearize import linear_plant
+from derive.linearize import linear_plant, matrices
 from derive.params import ParameterSet, VehicleParameters, load_parameters
 
-from .closed_loop import analyze_closed_loop, check_siso, closed_loop_matrix
-from .simulator import ClosedLoopSimulator
+from .closed_loop import check_siso, classify_spectrum, interconnection_matrix
+from .simulator import ClosedLoopSimulator, residualise_fast_modes
 
 __all__ = ["RecoverableTilt", "PhysicalLimit", "recoverable_tilt", "physical_limit", "RecoveryCase",
-           "recovery_cases", "ALPHA_BAND_DEG", "TILT_TOLERANCE_DEG"]
+           "recovery_cases", "ALPHA_BAND_DEG", "TILT_TOLERANCE_DEG", "LinearGate", "linear_gate", "recovered",
+           "tail_steps"]
 
 ALPHA_BAND_DEG = 0.1
 #: The OCP keeps |alpha| <= 60 deg (a trajectory beyond that has fallen).
@@ -152,18 +153,20 @@ def _check_params(params):
     return params
 
 
-def _sampled_gate(plant, controller, Ts, compute_delay=0.0):
+def _sampled_gate(plant, controller, Ts, compute_delay=0.0, discrete_controller=None):
     """Linear gate of the sampled loop: ZOH plant + Tustin controller, spectral radius < 1.
 
-    Returns (gate, t_tail, ("discrete", Phi), C_d, D_d), Phi the discrete
-    closed loop; t_tail is 10 time constants of its slowest decaying mode.
-    With a compute delay the plant is :func:`validate.deploy.sampled_plant`'s
-    (the held U is a state after the plant's three).
+    Returns (gate, t_tail, ("discrete", Phi), C_d, D_d, r), Phi the discrete
+    closed loop and r its spectral radius; t_tail is 10 time constants of its
+    slowest decaying mode.  With a compute delay the plant is
+    :func:`validate.deploy.sampled_plant`'s (the held U is a state after the
+    plant's three).  ``discrete_controller``: the Tustin controller, if
+    already computed.
     """
     import control as ct
     from validate.deploy import sampled_plant
     pd = sampled_plant(plant, Ts, compute_delay)
-    kd = ct.sample_system(controller, Ts, method="tustin")
+    kd = ct.sample_system(controller, Ts, method="tustin") if discrete_controller is None else discrete_controller
     A, B, C = (np.asarray(m, float) for m in (pd.A, pd.B, pd.C))
     Ak, Bk, Ck, Dk = (np.asarray(m, float) for m in (kd.A, kd.B, kd.C, kd.D))
     phi = np.block([[A - B @ Dk @ C, B @ Ck], [-Bk @ C, Ak]]) if Ak.size else A - B @ Dk @ C
@@ -178,25 +181,34 @@ def _sampled_gate(plant, controller, Ts, compute_delay=0.0):
         gate = "unstable"
     inner = mu[~on]
     slow = -math.log(float(np.max(inner))) / Ts if inner.size and np.max(inner) > 0 else 1.0
-    return gate, 10.0 / slow, ("discrete", phi), Ck, Dk
+    return gate, 10.0 / slow, ("discrete", phi), Ck, Dk, r
 
 
 N_TAIL = 2000
 
 
 def _tail_step(acl, t_tail, Ts):
-    """Transition matrix of one tail grid step (t_tail / N_TAIL, or a whole number of samples)."""
+    """Transition matrix of one tail grid step (t_tail / N_TAIL, or a whole number of samples).
+
+    A continuous ``acl`` may be a stack (n, nz, nz) with ``t_tail`` (n,): one
+    batched matrix exponential.
+    """
     if isinstance(acl, tuple):  # sampled loop: powers of the discrete closed loop
         stride = max(1, int(math.ceil(t_tail / Ts / N_TAIL)))
         return np.linalg.matrix_power(acl[1], stride)
-    return sla.expm(acl * (t_tail / N_TAIL))
+    return sla.expm(np.asarray(acl) * (np.asarray(t_tail, float)[..., None, None] / N_TAIL))
 
 
 def _recovered(res, phi, cu, du, umax, t_e, nk, settle_window, n_tail=N_TAIL):
-    """Apply rules 2-3 of the module docstring to a batch SimulationResult; bool array."""
+    """Apply rules 2-3 of the module docstring to a batch SimulationResult; bool array.
+
+    ``phi`` is one tail step for the whole batch, or one per trajectory
+    (n_batch, nz, nz); ``umax`` and ``t_e`` scalars or per trajectory.
+    """
     band = ALPHA_BAND_DEG * DEG
     nb = res.n_batch
-    nd = phi.shape[0] - 3 - nk  # 1 with a compute delay: the held U
+    nd = phi.shape[-1] - 3 - nk  # 1 with a compute delay: the held U
+    per_trajectory = np.ndim(phi) == 3
     ok = ~res.diverged
     window = res.time >= res.time[-1] - settle_window
     with np.errstate(invalid="ignore"):
@@ -209,8 +221,102 @@ def _recovered(res, phi, cu, du, umax, t_e, nk, settle_window, n_tail=N_TAIL):
     for _ in range(n_tail + 1):
         u = np.ravel((cu @ z[3 + nd:] if nk else 0.0) - du * z[0])
         ok &= (np.abs(z[0]) < band) & (np.abs(u) < umax) & (np.abs(z[2]) <= w_max)
-        z = phi @ z
+        z = np.einsum("bij,jb->ib", phi, z) if per_trajectory else phi @ z
     return ok
+
+
+#: The rule of :func:`recoverable_tilt` (rules 2-3) for a batch of given trajectories.
+recovered = _recovered
+
+
+@dataclass(frozen=True)
+class LinearGate:
+    """Rule 1 of the module docstring and what the linear tail of rule 3 needs.
+
+    ``gate`` is "stable", "marginal" or "unstable"; ``measure`` the largest
+    real part of the interconnection's poles (continuous) or its spectral
+    radius (sampled); ``loop`` the interconnection the tail follows (A_cl
+    of the integrated controller, or ``("discrete", Phi)``), over ``t_tail``;
+    ``C``, ``D`` the output map of the integrated controller.
+    """
+
+    gate: str
+    measure: float
+    t_tail: float
+    loop: object
+    C: np.ndarray
+    D: float
+    nk: int
+
+    def tail_step(self, Ts):
+        """One step of the tail grid (rule 3)."""
+        return _tail_step(self.loop, self.t_tail, Ts)
+
+
+def tail_steps(gates, Ts):
+    """``phi = tail_steps(gates, Ts)``: (n, nz, nz) tail steps of many gates (identity where unstable).
+
+    Continuous loops in one batched matrix exponential.
+    """
+    nz = next((g.loop.shape[0] if not isinstance(g.loop, tuple) else g.loop[1].shape[0]
+               for g in gates if g.gate != "unstable"), 0)
+    out = np.tile(np.eye(nz), (len(gates), 1, 1))
+    live = [i for i, g in enumerate(gates) if g.gate != "unstable"]
+    cont = [i for i in live if not isinstance(gates[i].loop, tuple)]
+    if cont:
+        out[cont] = _tail_step(np.stack([gates[i].loop for i in cont]), np.array([gates[i].t_tail for i in cont]), Ts)
+    for i in live:
+        if isinstance(gates[i].loop, tuple):
+            out[i] = gates[i].tail_step(Ts)
+    return out
+
+
+def linear_gate(controller, params, sampled=False, Ts=0.01, compute_delay=0.0, effective_controller=None,
+                discrete_controller=None):
+    """``g = linear_gate(K, params, sampled=False)``: the linear gate of :func:`recoverable_tilt` alone.
+
+    Parameters
+    ----------
+    controller : control.StateSpace
+    params : VehicleParameters
+    sampled, Ts, compute_delay : bool, float, float
+        The continuous interconnection, or the sampled one (ZOH plant with
+        the computation delay, Tustin controller).
+    effective_controller : control.StateSpace, optional
+        Continuous mode: the controller the simulator integrates
+        (``ClosedLoopSimulator.effective_controller``), which the tail
+        continues; :func:`validate.simulator.residualise_fast_modes` of
+        ``controller`` by default.
+    discrete_controller : control.StateSpace, optional
+        The Tustin controller at Ts, if already computed (sampled mode).
+
+    Returns
+    -------
+    LinearGate
+    """
+    import control as ct
+    A, B, _ = matrices(params)   # derive's linear model without building a named StateSpace
+    C = np.array([[1.0, 0.0, 0.0]])
+    Ak, Bk, Ck, Dk = check_siso(controller, "controller")
+    nk = Ak.shape[0]
+    if sampled:
+        gate, t_tail, acl, Ck, Dk, measure = _sampled_gate(ct.ss(A, B, C, 0.0), controller, Ts, compute_delay,
+                                                          discrete_controller)
+    else:
+        sc = classify_spectrum(interconnection_matrix(A, B, C, Ak, Bk, Ck, Dk))
+        gate = "stable" if sc.stable else ("marginal" if sc.marginal else "unstable")
+        slow = -sc.max_real_off_axis if math.isfinite(sc.max_real_off_axis) else 1.0
+        t_tail, measure = 10.0 / slow, sc.max_real
+        if gate != "unstable":
+            # The tail continues the simulated state, so it uses the integrated controller
+            # (identical to ``controller`` unless fast stable modes were residualised).
+            eff = residualise_fast_modes(controller)[0] if effective_controller is None else effective_controller
+            Ak, Bk, Ck, Dk = check_siso(eff, "controller")
+            nk = Ak.shape[0]
+            acl = interconnection_matrix(A, B, C, Ak, Bk, Ck, Dk)
+    if gate == "unstable":
+        return LinearGate(gate, float(measure), 0.0, None, np.asarray(Ck), float(Dk[0, 0]), nk)
+    return LinearGate(gate, float(measure), float(t_tail), acl, np.asarray(Ck, float), float(Dk[0, 0]), nk)
 
 
 def recoverable_tilt(controller, params=None, sampled=False, Ts=0.01, t_sim=30.0, settle_window=5.0,
@@ -255,38 +361,25 @@ def recoverable_tilt(controller, params=None, sampled=False, Ts=0.01, t_sim=30.0
         raise InputError(f"t_sim: expected at least 2 * settle_window = {2 * settle_window} s but found {t_sim}")
     if not (isinstance(batch, int) and batch >= 1):
         raise InputError(f"batch: expected an integer >= 1 but found {batch!r}")
-    plant = linear_plant(params).ss
-    Ak, Bk, Ck, Dk = check_siso(controller, "controller")
-    nk = Ak.shape[0]
-    if sampled:
-        gate, t_tail, acl, Ck, Dk = _sampled_gate(plant, controller, Ts, compute_delay)
-    else:
-        lin = analyze_closed_loop(plant, controller)
-        gate = "stable" if lin.stable else ("marginal" if lin.marginal else "unstable")
-        slow = -lin.max_real_pole_off_axis if math.isfinite(lin.max_real_pole_off_axis) else 1.0
-        t_tail = 10.0 / slow
+    if simulator is not None and simulator.controller is not controller:
+        raise InputError("simulator: expected a ClosedLoopSimulator built for this controller")
+    if simulator is not None and simulator.compute_delay != compute_delay:
+        raise InputError(f"simulator: expected a ClosedLoopSimulator with compute delay {compute_delay} s but "
+                         f"found {simulator.compute_delay} s")
+    g = linear_gate(controller, params, sampled=sampled, Ts=Ts, compute_delay=compute_delay,
+                    effective_controller=None if simulator is None else simulator.effective_controller)
+    gate, t_tail = g.gate, g.t_tail
     if gate == "unstable":
         return RecoverableTilt(0.0, 0.0, gate, 0.0, 0.0, 0, bool(sampled))
     sim = simulator or ClosedLoopSimulator(controller, sampled=sampled, Ts=Ts, compute_delay=compute_delay)
-    if sim.controller is not controller:
-        raise InputError("simulator: expected a ClosedLoopSimulator built for this controller")
-    if sim.compute_delay != compute_delay:
-        raise InputError(f"simulator: expected a ClosedLoopSimulator with compute delay {compute_delay} s but "
-                         f"found {sim.compute_delay} s")
-    if not sampled:
-        # The tail continues the simulated state, so it uses the integrated controller
-        # (identical to ``controller`` unless fast stable modes were residualised).
-        Ak, Bk, Ck, Dk = check_siso(sim.effective_controller, "controller")
-        nk = Ak.shape[0]
-        acl = closed_loop_matrix(plant, sim.effective_controller)
     record_every = max(1, int(round(0.05 / sim.Ts)))
-    phi = _tail_step(acl, t_tail, sim.Ts)
+    phi = g.tail_step(sim.Ts)
 
     def run(tilts_deg):
         x0 = np.zeros((len(tilts_deg), 3))
         x0[:, 0] = np.asarray(tilts_deg) * DEG
         res = sim.simulate(x0, t_sim, params=params, record_every=record_every)
-        return _recovered(res, phi, Ck, float(Dk[0, 0]), params.U_max, params.T_e, nk, settle_window)
+        return _recovered(res, phi, g.C, g.D, params.U_max, params.T_e, g.nk, settle_window)
 
     lo, hi = 0.0, float(upper_deg)
     count = 0

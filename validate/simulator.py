@@ -22,6 +22,8 @@ Two controller implementations:
   ``compute_delay`` tau > 0 (sensor read and computation, e.g. measured on
   the processor, :mod:`validate.deploy.pil`) the previous U stays on for tau
   after each sample instant; the held U is then one more state, last in z.
+  With ``delay_per_trajectory=True`` each trajectory of a batch has its own
+  delay (``simulate(compute_delay=...)``, for the Monte Carlo).
 
 The integrator is a fixed-step classical Runge-Kutta method (RK4) built as a
 named casadi.Function and chained with ``Function.mapaccum``; a batch of
@@ -38,8 +40,8 @@ controllers (fastest pole about -200 1/s) this is h = 10/3 ms.
 Tilt-sensor noise (an MPU-6050 with a complementary filter gives about
 0.05 deg rms of tilt noise at 100 Hz; configurable) is white Gaussian, one
 value per controller sample (Ts) held constant between samples, plus a
-constant bias; generated from a seeded numpy Generator, so runs repeat
-exactly.  The disturbance torque tau_d (N m on the body; the eccentric load
+constant bias (one for all, or one per trajectory); generated from a seeded
+numpy Generator, so runs repeat exactly.  The disturbance torque tau_d (N m on the body; the eccentric load
 of the paper's Fig. 21) is constant per trajectory.
 
 References
@@ -293,6 +295,11 @@ class ClosedLoopSimulator:
     compute_delay : float
         Sampled only: time (s) from the sample instant to the new U,
         0 <= tau < Ts; the previous U is held until then.
+    delay_per_trajectory : bool
+        Sampled only: the delay is given per trajectory to
+        :meth:`simulate` instead (a parameter of the compiled integrator);
+        each part of the period then gets as many RK4 steps as the whole
+        period has without a delay.
     jit : bool
         Generate C code for the batch integrator (casadi.CodeGenerator),
         compile it with the system C compiler (``cc -O3``) into a cache
@@ -306,7 +313,8 @@ class ClosedLoopSimulator:
     with the same horizon are cheap.
     """
 
-    def __init__(self, controller, sampled=False, Ts=0.01, step=None, jit=True, compute_delay=0.0):
+    def __init__(self, controller, sampled=False, Ts=0.01, step=None, jit=True, compute_delay=0.0,
+                 delay_per_trajectory=False):
         _controller_matrices(controller)
         self.full_controller = controller
         controller, self.residualised_poles, self.residualisation_error = residualise_fast_modes(controller)
@@ -325,7 +333,12 @@ class ClosedLoopSimulator:
         if compute_delay and not self.sampled:
             raise InputError("compute_delay: a computation delay needs the sampled controller (sampled=True)")
         self.compute_delay = float(compute_delay)
-        self._nd = 1 if self.compute_delay > 0 else 0  # the held U as an extra state
+        self.delay_per_trajectory = bool(delay_per_trajectory)
+        if self.delay_per_trajectory and (not self.sampled or self.compute_delay):
+            raise InputError("delay_per_trajectory: expected the sampled controller (sampled=True) and "
+                             "compute_delay = 0 (the delays are given to simulate)")
+        self._nd = 1 if self.compute_delay > 0 or self.delay_per_trajectory else 0  # the held U as an extra state
+        self._np = NP + (1 if self.delay_per_trajectory else 0)  # p carries the delay last
         self.nk = Ak.shape[0]
         self.jit = bool(jit)
         nominal = load_parameters().nominal
@@ -361,7 +374,7 @@ class ClosedLoopSimulator:
         nk, h, m = self.nk, self.step, self.substeps
         nz = 3 + nk
         z = ca.SX.sym("z", nz + self._nd)
-        p = ca.SX.sym("p", NP)
+        p = ca.SX.sym("p", self._np)
         umax = ca.SX.sym("umax")
         tau = ca.SX.sym("tau_d")
         n = ca.SX.sym("n")
@@ -380,10 +393,23 @@ class ClosedLoopSimulator:
             f = disturbed_dynamics_function()
             xs = ca.SX.sym("x", 3)
             us = ca.SX.sym("u")
-            rhs = ca.Function("plant_held_u", [xs, p, us, tau, n], [f(xs, us, tau, p)])
+            pr = ca.SX.sym("p", NP)
+            rhs = ca.Function("plant_held_u", [xs, pr, us, tau, n], [f(xs, us, tau, pr)])
             step = _rk4_step(lambda zz, pp, uu, tt, nn: rhs(zz, pp, uu, tt, nn), 3, h, "flywheel_bike_rk4_plant")
             x = z[:3]
-            if self._nd:  # the previous U for the delay, then the new one for the rest of the period
+            if self.delay_per_trajectory:  # the same with the delay p[NP] of each trajectory, m steps each
+                pv, delay, hs = p[:NP], p[NP], ca.SX.sym("h")
+                xs2, pp = ca.SX.sym("x", 3), ca.SX.sym("p", NP)
+                k1 = f(xs2, us, tau, pp)
+                k2 = f(xs2 + hs / 2 * k1, us, tau, pp)
+                k3 = f(xs2 + hs / 2 * k2, us, tau, pp)
+                k4 = f(xs2 + hs * k3, us, tau, pp)
+                part = ca.Function("flywheel_bike_rk4_plant_span", [xs2, pp, us, tau, hs],
+                                   [xs2 + hs / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+                for span, held in ((delay, z[3 + nk]), (self.Ts - delay, u)):
+                    for _ in range(m):
+                        x = part(x, pv, held, tau, span / m)
+            elif self._nd:  # the previous U for the delay, then the new one for the rest of the period
                 for span, held in ((self.compute_delay, z[3 + nk]), (self.Ts - self.compute_delay, u)):
                     k = max(1, int(math.ceil(span / h - 1e-9)))
                     part = _rk4_step(lambda zz, pp, uu, tt, nn: rhs(zz, pp, uu, tt, nn), 3, span / k,
@@ -470,7 +496,7 @@ class ClosedLoopSimulator:
 
     # -- public ----------------------------------------------------------------------------------
     def simulate(self, x0, t_final, params=None, tau_d=0.0, noise=None, U_max=None, xk0=None,
-                 record_every=1, parallel=None):
+                 record_every=1, parallel=None, bias_deg=None, compute_delay=None):
         """``res = sim.simulate(x0, t_final, params=None, tau_d=0.0, noise=None, U_max=None)``.
 
         Parameters
@@ -493,6 +519,11 @@ class ClosedLoopSimulator:
             Record every this many samples Ts.
         parallel : str, optional
             casadi map parallelisation ("serial", "thread", "openmp"); serial by default.
+        bias_deg : float or array_like (n_batch,), optional
+            Tilt-sensor bias per trajectory (deg), added to ``noise``'s.
+        compute_delay : float or array_like (n_batch,), optional
+            With ``delay_per_trajectory``: the delay of each trajectory (s,
+            0 <= tau < Ts); 0 by default.
 
         Returns
         -------
@@ -538,6 +569,18 @@ class ClosedLoopSimulator:
                 raise SystemTypeError(f"noise: expected SensorNoise but found {type(noise).__name__}")
             rng = np.random.default_rng(noise.seed)
             nseq = math.radians(noise.bias_deg) + math.radians(noise.std_deg) * rng.standard_normal((nb, nsamp))
+        if bias_deg is not None:
+            bias = np.broadcast_to(np.asarray(bias_deg, float), (nb,))
+            if not np.all(np.isfinite(bias)):
+                raise InputError(f"bias_deg: expected finite numbers but found {bias}")
+            nseq = nseq + np.radians(bias)[:, None]
+        if self.delay_per_trajectory:
+            dl = np.broadcast_to(np.asarray(0.0 if compute_delay is None else compute_delay, float), (nb,))
+            if not np.all((dl >= 0) & (dl < self.Ts)):
+                raise InputError(f"compute_delay: expected delays in [0, Ts) = [0, {self.Ts:g}) s but found {dl}")
+            P = np.hstack([P, dl[:, None]])
+        elif compute_delay is not None:
+            raise InputError("compute_delay: per-trajectory delays need ClosedLoopSimulator(delay_per_trajectory=True)")
         z0 = np.hstack([x0, xk, np.zeros((nb, self._nd))])  # no voltage before the first sample
 
         n_rec = nsamp // record_every

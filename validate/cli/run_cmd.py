@@ -1,6 +1,6 @@
 """``flywheel-bike run``: the whole pipeline, writing report.md, figures/ and results.json.
 
-``flywheel-bike run [--params FILE] [--out DIR] [--json]``
+``flywheel-bike run [--params FILE] [--out DIR] [--json] [--scheduler tcp://HOST:PORT]``
 
 DIR defaults to ``./flywheel-bike-report``.  The directory is replaced
 atomically (an interrupted run leaves the previous one intact); two runs give
@@ -33,6 +33,8 @@ def register(subparsers):
     p.add_argument("--params", metavar="FILE", help="parameter file (TOML); the paper's values by default")
     p.add_argument("--out", metavar="DIR", default=DEFAULT_OUT, help=f"output directory (default ./{DEFAULT_OUT})")
     p.add_argument("--json", action="store_true", help="print the summary as JSON only on stdout")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", default=None,
+                   help="run the independent jobs on this Dask scheduler instead of local worker processes")
     p.set_defaults(func=_run)
 
 
@@ -44,8 +46,12 @@ def _format_table(header, rows):
 
 def _run(args):
     ps = load_parameters(args.params)
+    scheduler = getattr(args, "scheduler", None)
+    if scheduler is not None:
+        from .engine import check_scheduler
+        check_scheduler(scheduler)
     t0 = time.perf_counter()
-    report = run_pipeline(ps, progress=progress)
+    report = run_pipeline(ps, progress=progress, **({"scheduler": scheduler} if scheduler else {}))
     claims = evaluate_claims(report)
     progress("[run] writing report, figures and results.json ...")
     t1 = time.perf_counter()

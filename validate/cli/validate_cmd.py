@@ -28,6 +28,14 @@ JSON schema (``--json``; non-finite numbers as the strings "inf", "-inf", "nan")
                       "recoverable_tilt_deg", "recoverable_first_failure_deg", "linear_gate",
                       "physical_limit_deg", "recoverable_fraction"}},
      "box": {... BoxResult.as_dict() ...}}
+
+With ``--monte-carlo N`` (:mod:`validate.montecarlo`, tolerances from the
+file's ``[tolerance]`` table, see docs/monte_carlo.md) the JSON also has
+``"monte_carlo": {CASE: {"n", "seed", "stable_fraction", "stable_ci": [lo, hi],
+"upright_fraction", "upright_ci": [lo, hi], "sensitivity": {QUANTITY: {"fall",
+"unstable"}}, "worst": [{"index", "distance", "stable", "upright", "measure",
+"values", "offsets"}, ...]}}`` and ``"monte_carlo_settings"`` (n, seed,
+sampled, Ts, tilt_deg, t_sim, sampling, tolerance, engine, seconds).
 """
 
 from __future__ import annotations
@@ -160,7 +168,18 @@ def register(subparsers):
                    help="with --sampled: add the worst step time of the exported code measured on the simulated "
                         "ATmega328P (avr-gcc, simavr) to --compute-delay")
     p.add_argument("--box-samples", type=int, default=512, help="load-box samples (default 512)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the load-box sampling (default 0)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the load-box sampling and of the Monte Carlo (default 0)")
+    p.add_argument("--monte-carlo", type=int, metavar="N", default=None,
+                   help="also draw N vehicles per load case from the file's [tolerance] table and report the "
+                        "stable and upright fractions (95 %% Wilson intervals)")
+    p.add_argument("--tilt", type=float, metavar="DEG", default=2.0,
+                   help="Monte Carlo: initial tilt from rest in deg (default 2)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", default=None,
+                   help="Monte Carlo: run the chunks on this Dask scheduler instead of local worker processes")
+    p.add_argument("--workers", type=int, default=None,
+                   help="Monte Carlo: local worker processes (default: the cores, at most 4)")
+    p.add_argument("--figure", metavar="PNG", default=None, help="Monte Carlo: write its figure to this file")
     p.set_defaults(func=_run)
 
 
@@ -230,6 +249,15 @@ def _run(args):
         tools = pil.find_toolchain()  # a missing tool fails before any work
     ps = load_parameters(args.params)
     K = load_controller(args.controller)
+    mc = getattr(args, "monte_carlo", None)
+    if mc is not None:
+        from validate import montecarlo
+        from validate.engine import check_scheduler
+        montecarlo.check_monte_carlo(ps, args.monte_carlo, args.seed, args.sampled, args.Ts, args.tilt)
+        if args.scheduler is not None:
+            check_scheduler(args.scheduler)
+        if args.workers is not None and args.workers < 1:
+            raise InputError(f"--workers: expected an integer >= 1 but found {args.workers}")
     pil_info = None
     if args.pil:
         res, scheme = _measure_step(K, ps, args.Ts, tools)
@@ -242,13 +270,24 @@ def _run(args):
     rep = validate_controller(K.ss, ps, name=K.name, source=str(args.controller), sampled=args.sampled, Ts=args.Ts,
                               box_samples=args.box_samples, seed=args.seed, report_progress=progress,
                               compute_delay=delay)
-    if args.json:
-        text = dumps_json({**rep.as_dict(), **({"pil": pil_info} if pil_info else {})})
-    else:
+    data = {**rep.as_dict(), **({"pil": pil_info} if pil_info else {})}
+    text = None
+    if not args.json:
         text = _human(rep) + (f"\n{res.text()}\n  (anti-windup {scheme}; the nonlinear checks use compute delay "
                               f"{delay:.6g} s = {pil_info['compute_delay_given']:g} s given + "
                               f"{res.step_time_worst:.6g} s measured)" if pil_info else "")
-    sys.stdout.write(text + "\n")
+    if mc is not None:
+        study = montecarlo.monte_carlo(K.ss, ps, args.monte_carlo, seed=args.seed, sampled=args.sampled, Ts=args.Ts,
+                                       tilt_deg=args.tilt, workers=args.workers, scheduler=args.scheduler,
+                                       name=K.name, progress=progress, compute_delay=delay)
+        sd = study.as_dict()
+        data["monte_carlo"] = sd.pop("cases")
+        data["monte_carlo_settings"] = sd
+        if args.figure:
+            montecarlo.monte_carlo_figure(study, args.figure)
+        if text is not None:
+            text += "\n\n" + montecarlo.format_study(study)
+    sys.stdout.write((dumps_json(data) if args.json else text) + "\n")
     return 0
 
 

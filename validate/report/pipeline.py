@@ -40,7 +40,7 @@ from synth.weights import default_weights, hinf_norm, weighted_objective
 from validate.closed_loop import analyze_closed_loop
 from validate.cli.validate_cmd import validate_controller
 from validate.deploy import deployment_study, discretize, sampled_closed_loop
-from validate.parallel import default_workers, executor
+from validate.engine import default_workers, executor
 
 __all__ = ["ControllerUnderTest", "ControllerVerdict", "RunReport", "run_pipeline", "PAPER_SET",
            "REDUCTION_SET"]
@@ -184,7 +184,7 @@ def assess(controller, parameter_set, weights, progress=None):
                              time.perf_counter() - t0)
 
 
-def run_pipeline(parameter_set, progress=_stderr, fixed_orders=FIXED_ORDERS, workers=None):
+def run_pipeline(parameter_set, progress=_stderr, fixed_orders=FIXED_ORDERS, workers=None, scheduler=None):
     """``report = run_pipeline(load_parameters())``: run every stage, return a :class:`RunReport`.
 
     Parameters
@@ -199,8 +199,12 @@ def run_pipeline(parameter_set, progress=_stderr, fixed_orders=FIXED_ORDERS, wor
         assessment of each controller, the deployment studies); every job is
         deterministic, so the result does not depend on it.  Default
         :func:`default_workers`.
+    scheduler : str, optional
+        ``tcp://HOST:PORT`` of a Dask scheduler to run the jobs on instead
+        (:func:`validate.engine.executor`).
     """
     workers = default_workers() if workers is None else int(workers)
+    engine = f"Dask {scheduler}" if scheduler else f"{workers} worker process{'es' if workers > 1 else ''}"
     timings = []
     say = progress or (lambda _msg: None)
 
@@ -239,8 +243,8 @@ def run_pipeline(parameter_set, progress=_stderr, fixed_orders=FIXED_ORDERS, wor
 
     stage(f"fixed-structure search (orders {', '.join(map(str, fixed_orders))}), validation of every controller "
           f"on {len(parameter_set.cases)} load cases and {len(PRINTED_PLANTS)} printed plants, deployment at "
-          f"Ts = 10 ms ({workers} worker process{'es' if workers > 1 else ''})")
-    with executor(workers) as pool:
+          f"Ts = 10 ms ({engine})")
+    with executor(workers, scheduler) as pool:
         fixed_jobs = [pool.submit(fixed_structure_search, parameter_set, order=n, weights=weights, seed=0)
                       for n in fixed_orders]
         jobs = [(k, pool.submit(assess, k, parameter_set, weights)) for k in controllers]
