@@ -346,3 +346,19 @@ def test_validate_monte_carlo_json_and_figure(tmp_path, capsys):
     assert set(m["sensitivity"]) == set(BAR_TOLERANCES)
     assert data["monte_carlo_settings"]["tilt_deg"] == 2.0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("delay", [0.0015, 0.002])
+def test_zero_tolerances_with_validates_compute_delay_give_its_verdicts(ncfmr2, delay):
+    # validate --sampled --compute-delay: plain Tustin ncfmr2 at 10 ms is stable with 1.5 ms, unstable with 2 ms
+    ps = load_parameters()
+    sub = type(ps)(ps.source, ps.nominal, (ps.case("nominal"),))
+    study = mc.monte_carlo(ncfmr2, sub, 5, sampled=True, workers=1, compute_delay=delay)
+    from validate.recoverable import linear_gate
+    stable = linear_gate(ncfmr2, ps.nominal, sampled=True, compute_delay=delay).gate == "stable"
+    r = recoverable_tilt(ncfmr2, ps.nominal, sampled=True, compute_delay=delay)
+    upright = True if 2.0 < r.tilt_deg else (False if 2.0 >= r.first_failure_deg else None)
+    assert upright is not None and stable == (delay < 0.002)
+    c = study.cases[0]
+    assert np.all(c.stable == stable) and np.all(c.upright == upright)
+    assert study.tolerance.delay == (delay, delay)

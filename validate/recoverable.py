@@ -156,9 +156,8 @@ def _check_params(params):
 def _sampled_gate(plant, controller, Ts, compute_delay=0.0, discrete_controller=None):
     """Linear gate of the sampled loop: ZOH plant + Tustin controller, spectral radius < 1.
 
-    Returns (gate, t_tail, ("discrete", Phi), C_d, D_d, r), Phi the discrete
-    closed loop and r its spectral radius; t_tail is 10 time constants of its
-    slowest decaying mode.  With a compute delay the plant is
+    Returns (gate, t_tail, ("discrete", Phi), C_d, D_d), Phi the discrete
+    closed loop; t_tail is 10 time constants of its slowest decaying mode.  With a compute delay the plant is
     :func:`validate.deploy.sampled_plant`'s (the held U is a state after the
     plant's three).  ``discrete_controller``: the Tustin controller, if
     already computed.
@@ -181,7 +180,7 @@ def _sampled_gate(plant, controller, Ts, compute_delay=0.0, discrete_controller=
         gate = "unstable"
     inner = mu[~on]
     slow = -math.log(float(np.max(inner))) / Ts if inner.size and np.max(inner) > 0 else 1.0
-    return gate, 10.0 / slow, ("discrete", phi), Ck, Dk, r
+    return gate, 10.0 / slow, ("discrete", phi), Ck, Dk
 
 
 N_TAIL = 2000
@@ -300,8 +299,9 @@ def linear_gate(controller, params, sampled=False, Ts=0.01, compute_delay=0.0, e
     Ak, Bk, Ck, Dk = check_siso(controller, "controller")
     nk = Ak.shape[0]
     if sampled:
-        gate, t_tail, acl, Ck, Dk, measure = _sampled_gate(ct.ss(A, B, C, 0.0), controller, Ts, compute_delay,
-                                                          discrete_controller)
+        gate, t_tail, acl, Ck, Dk = _sampled_gate(ct.ss(A, B, C, 0.0), controller, Ts, compute_delay,
+                                                  discrete_controller)
+        measure = float(np.max(np.abs(np.linalg.eigvals(acl[1]))))
     else:
         sc = classify_spectrum(interconnection_matrix(A, B, C, Ak, Bk, Ck, Dk))
         gate = "stable" if sc.stable else ("marginal" if sc.marginal else "unstable")
