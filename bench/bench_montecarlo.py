@@ -17,7 +17,7 @@ Targets (each printed as a ratio or a time measured in this run):
 The machine is shared: the load average (``uptime``) is printed with the
 numbers.
 
-Run:  python3 bench/bench_montecarlo.py [--n 10000] [--skip-dask]
+Run:  python3 bench/bench_montecarlo.py [--n 10000] [--skip-dask] [--parts 123]
 """
 
 from __future__ import annotations
@@ -125,6 +125,7 @@ def main(argv=None):
     ap.add_argument("--n", type=int, default=10_000, help="vehicles per load case for the tolerance study")
     ap.add_argument("--dask-n", type=int, default=16 * mc.CHUNK)
     ap.add_argument("--skip-dask", action="store_true")
+    ap.add_argument("--parts", default="123", help="which of the three parts to run (default 123)")
     args = ap.parse_args(argv)
     print(f"machine: {os.cpu_count()} cores; {_load()}")
 
@@ -136,7 +137,7 @@ def main(argv=None):
     print(f"fixed-structure order-2 controller (as the pipeline designs it): {time.perf_counter() - t0:.1f} s")
 
     # 1. throughput of the sampled nonlinear loop
-    one, two, peer = throughput(fixed2)
+    one, two, peer = throughput(fixed2) if "1" in args.parts else (math.nan, math.nan, math.nan)
     print(f"\n1. sampled nonlinear trajectories (fixed:2, 10 s at Ts = 10 ms, noise {NOISE_DEG} deg rms, 15 V):")
     print(f"   batch RK4, 1 process : {one:9.0f} traj/s")
     print(f"   batch RK4, 2 workers : {two:9.0f} traj/s   target >= 1000: {'met' if two >= 1000 else 'NOT met'}")
@@ -145,7 +146,7 @@ def main(argv=None):
     print(f"   load: {_load()}")
 
     # 2. Dask LocalCluster scaling
-    if not args.skip_dask:
+    if not args.skip_dask and "2" in args.parts:
         nominal_only = parameters_from_dict({"parameters": ps.nominal.as_dict(),
                                              "tolerance": {**TOL, "sensor_noise_deg": NOISE_DEG}})
         res = dask_scaling(fixed2, nominal_only, args.dask_n)
@@ -161,7 +162,7 @@ def main(argv=None):
     tol_ps = _with_tolerance(ps, TOL)
     print(f"\n3. tolerance study: +-5 % I_f, T_m, T_e, R, +-10 % h_b; {args.n} vehicles per load case, "
           f"continuous controller, 2 deg, local engine (2 workers)")
-    for name, K in (("paper:ncfmr2", load_controller("paper:ncfmr2").ss), ("fixed:2", fixed2)):
+    for name, K in (("paper:ncfmr2", load_controller("paper:ncfmr2").ss), ("fixed:2", fixed2)) * ("3" in args.parts):
         st = mc.monte_carlo(K, tol_ps, args.n, seed=0, workers=2, name=name)
         print(f"   {name}: {st.seconds:.1f} s for {args.n * len(st.cases)} vehicles "
               f"({args.n * len(st.cases) / st.seconds:.0f}/s)   target < 60 s: {'met' if st.seconds < 60 else 'NOT met'}")
