@@ -160,9 +160,11 @@ def main(argv=None):
 
     # 3. the tolerance study of two controllers
     tol_ps = _with_tolerance(ps, TOL)
+    if "3" not in args.parts:
+        return 0
     print(f"\n3. tolerance study: +-5 % I_f, T_m, T_e, R, +-10 % h_b; {args.n} vehicles per load case, "
           f"continuous controller, 2 deg, local engine (2 workers)")
-    for name, K in (("paper:ncfmr2", load_controller("paper:ncfmr2").ss), ("fixed:2", fixed2)) * ("3" in args.parts):
+    for name, K in (("paper:ncfmr2", load_controller("paper:ncfmr2").ss), ("fixed:2", fixed2)):
         st = mc.monte_carlo(K, tol_ps, args.n, seed=0, workers=2, name=name)
         print(f"   {name}: {st.seconds:.1f} s for {args.n * len(st.cases)} vehicles "
               f"({args.n * len(st.cases) / st.seconds:.0f}/s)   target < 60 s: {'met' if st.seconds < 60 else 'NOT met'}")
