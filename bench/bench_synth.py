@@ -18,13 +18,12 @@ import time
 import warnings
 
 import control as ct
-import numpy as np
 
 from derive import linear_plant, load_parameters
 from synth.lmi import synthesize_lmi
 from synth.riccati import synthesize_riccati
-from synth.weights import (WeightKnobs, closed_loop_poles, default_weights, generalized_plant, hinf_norm,
-                           weighted_objective)
+from derive.lti import closed_loop_system, hinf_norm, is_stable
+from synth.weights import WeightKnobs, default_weights, generalized_plant, weighted_objective
 from synth.youla import synthesize_youla
 
 TARGETS = {"lmi": 2.0, "youla": 1.0}
@@ -50,8 +49,8 @@ def main(argv=None):
     Pg = generalized_plant(G, W)
 
     t_ref, (K_ref, _, g_ref, _) = _best(lambda: ct.hinfsyn(Pg, 1, 1), args.repeat)
-    ref_stable = bool(np.all(closed_loop_poles(G, K_ref).real < 0))
-    ref_checked = hinf_norm(weighted_objective(G, K_ref, W)) if ref_stable else math.inf
+    ref_stable = is_stable(closed_loop_system(G, K_ref).A)
+    ref_checked = hinf_norm(weighted_objective(G, K_ref, W))[0] if ref_stable else math.inf
 
     rows = [("control.hinfsyn (peer)", t_ref, g_ref, ref_checked, ref_stable, K_ref.nstates, None)]
     for name, fn in (("riccati", lambda: synthesize_riccati(G, W)),
@@ -77,8 +76,8 @@ def main(argv=None):
         Wv = default_weights(P, WeightKnobs(**kw))
         Pv = generalized_plant(G, Wv)
         K, _, g, _ = ct.hinfsyn(Pv, 1, 1)
-        st = bool(np.all(closed_loop_poles(G, K).real < 0))
-        chk = hinf_norm(weighted_objective(G, K, Wv)) if st else math.inf
+        st = is_stable(closed_loop_system(G, K).A)
+        chk = hinf_norm(weighted_objective(G, K, Wv))[0] if st else math.inf
         r = synthesize_riccati(G, Wv)
         s = synthesize_lmi(G, Wv)
         print(f"{label:28s} {g:13.4f} {chk:11.4f} {str(st):>7s} | {r.gamma:13.4f} {r.gamma_checked:9.4f} "

@@ -107,8 +107,9 @@ import control as ct
 import numpy as np
 import scipy.linalg
 
-from .errors import ControllerSpecError, SystemTypeError
+from .errors import ControllerSpecError
 from .io import atomic_write_text, dumps_json
+from .lti import as_siso, freqresp, ss_zpk
 
 __all__ = [
     "Controller",
@@ -122,7 +123,6 @@ __all__ = [
     "paper_controller_record",
     "zpk_to_ss",
     "tf_to_ss",
-    "ss_zpk",
     "horner",
     "printed_rounding_root_shift",
 ]
@@ -379,24 +379,9 @@ def tf_to_ss(num, den, where="transfer function"):
     return zpk_to_ss(zeros, poles, gain), zeros, poles, gain
 
 
-def _freqresp(sys, w):
-    A, B, C, D = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C, sys.D))
-    n = A.shape[0]
-    out = np.empty(len(w), dtype=complex)
-    for i, wi in enumerate(w):
-        if n == 0:
-            out[i] = D[0, 0]
-            continue
-        try:
-            out[i] = (C @ np.linalg.solve(1j * wi * np.eye(n) - A, B))[0, 0] + D[0, 0]
-        except np.linalg.LinAlgError:  # a pole exactly at j*wi: point not usable
-            out[i] = np.nan
-    return out
-
-
 def _tf_mismatch(sys, num, den, w=_CHECK_FREQUENCIES):
     """Largest relative ss/tf difference minus Horner rounding allowance."""
-    g_ss = _freqresp(sys, w)
+    g_ss = freqresp(sys, w)
     nv, nb = horner(num, 1j * w)
     dv, db = horner(den, 1j * w)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -409,56 +394,6 @@ def _tf_mismatch(sys, num, den, w=_CHECK_FREQUENCIES):
     # rounding allowance of the Horner evaluation of num/den
     allowance = nb / np.maximum(np.abs(nv), 1e-300) + db / np.maximum(np.abs(dv), 1e-300)
     return rel, allowance
-
-
-def ss_zpk(sys):
-    """``zeros, poles, gain = ss_zpk(sys)`` of a SISO state space (no polynomials).
-
-    Poles are eigenvalues of A, zeros the invariant zeros (slycot ab08nd via
-    ``control.zeros``), the gain matched to the frequency response at a point
-    away from poles and zeros.
-    """
-    sys = _as_siso_ss(sys, "ss_zpk")
-    poles = np.linalg.eigvals(sys.A) if sys.nstates else np.zeros(0, dtype=complex)
-    if sys.nstates == 0:
-        return np.zeros(0, dtype=complex), poles, float(sys.D[0, 0])
-    zeros = np.atleast_1d(np.asarray(ct.zeros(sys), dtype=complex))
-    zeros = zeros[np.isfinite(zeros)]
-    radius = 1.0 + max(np.max(np.abs(poles)), np.max(np.abs(zeros)) if len(zeros) else 0.0)
-    best = None
-    for angle in (0.37, 0.61, 0.83):  # points off the real axis, outside every root
-        s0 = 2.0 * radius * np.exp(1j * np.pi * angle)
-        g = _freqresp_at(sys, s0)
-        k = g * np.prod(s0 - poles) / np.prod(s0 - zeros)
-        if best is None or abs(k.imag) / max(abs(k), 1e-300) < abs(best.imag) / max(abs(best), 1e-300):
-            best = k
-    return zeros, poles, float(best.real)
-
-
-def _freqresp_at(sys, s0):
-    n = sys.nstates
-    return (sys.C @ np.linalg.solve(s0 * np.eye(n) - sys.A, sys.B))[0, 0] + sys.D[0, 0]
-
-
-def _as_siso_ss(sys, who):
-    if isinstance(sys, ct.TransferFunction):
-        raise SystemTypeError(
-            f"{who}: expected a control.StateSpace but found a TransferFunction "
-            f"(convert once with derive.controllers.tf_to_ss, not control.ss, to avoid "
-            f"high-degree polynomials)")
-    if not isinstance(sys, ct.StateSpace):
-        raise SystemTypeError(f"{who}: expected a control.StateSpace but found {type(sys).__name__}")
-    if sys.ninputs != 1 or sys.noutputs != 1:
-        raise ControllerSpecError(
-            f"{who}: SISO only: expected 1 input and 1 output but found "
-            f"{sys.ninputs} inputs and {sys.noutputs} outputs")
-    if not sys.isctime():
-        raise ControllerSpecError(f"{who}: expected a continuous-time system")
-    for key in "ABCD":
-        m = np.asarray(getattr(sys, key), dtype=float)
-        if not np.all(np.isfinite(m)):
-            raise ControllerSpecError(f"{who}: {key} contains non-finite entries (nan or inf)")
-    return sys
 
 
 # --------------------------------------------------------------------------- file format
@@ -616,13 +551,14 @@ def controller_to_dict(ss, metadata=None, name=None):
         if name is None:
             name = ss.name
         ss = ss.ss
-    sys = _as_siso_ss(ss, "controller_to_dict")
+    as_siso(ss, "controller_to_dict")
+    sys = ss
     if metadata is None:
         metadata = {}
     if not isinstance(metadata, (dict, types.MappingProxyType)):
         raise ControllerSpecError(
             f"controller_to_dict: metadata: expected a mapping but found {type(metadata).__name__}")
-    zeros, poles, gain = ss_zpk(sys)
+    zeros, poles, gain = ss_zpk(sys, what="controller_to_dict")
     den = np.real_if_close(np.poly(poles), tol=1e6) if len(poles) else np.array([1.0])
     num = gain * (np.real_if_close(np.poly(zeros), tol=1e6) if len(zeros) else np.array([1.0]))
     data = {"format": FORMAT_TAG}

@@ -8,14 +8,14 @@ import control as ct
 import numpy as np
 
 from derive.errors import ReductionError
-from .stabsep import check_system
+from derive.lti import as_siso
 
 __all__ = ["check_order", "parallel", "unstable_poles", "empty_ss"]
 
 
 def check_order(sys, order, who):
     """Validated SISO ``sys`` and integer ``order`` with 0 <= order < n."""
-    sys = check_system(sys, who)
+    as_siso(sys, who)
     if isinstance(order, bool) or not isinstance(order, numbers.Integral):
         if isinstance(order, float) and order.is_integer():
             order = int(order)

@@ -48,10 +48,11 @@ import numpy as np
 import scipy.linalg
 
 from derive.errors import AssumptionError
+from derive.lti import as_siso
 from ._common import check_order, unstable_poles
 from .balanced import ctrb_factor, obsv_factor, sqrt_balanced_truncation
 from .result import ReductionResult
-from .stabsep import check_system, default_eps
+from .stabsep import default_eps
 
 __all__ = ["ncfmr", "left_coprime_factors", "truncated_coprime_factors",
            "generalized_stability_margin"]
@@ -64,7 +65,7 @@ def _sqrtm_spd(R):
 
 def left_coprime_factors(sys):
     """``F, Z = left_coprime_factors(sys)``: F = [N~ M~] (2 inputs), stable; Z the Riccati solution."""
-    sys = check_system(sys, "ncfmr")
+    as_siso(sys, "ncfmr")
     A, B, C, D = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C, sys.D))
     p, m = D.shape
     R = np.eye(p) + D @ D.T
@@ -136,8 +137,9 @@ def generalized_stability_margin(plant, controller):
     meets R15's double pole at 0, so b(P, R15) = 0).  H-infinity norm by
     ``control.linfnorm`` (SLICOT AB13DD).
     """
-    P = check_system(plant, "generalized_stability_margin")
-    K = check_system(controller, "generalized_stability_margin")
+    P, K = plant, controller
+    as_siso(P, "generalized_stability_margin")
+    as_siso(K, "generalized_stability_margin")
     Ap, Bp, Cp, Dp = (np.asarray(x, dtype=float) for x in (P.A, P.B, P.C, P.D))
     Ak, Bk, Ck, Dk = (np.asarray(x, dtype=float) for x in (K.A, K.B, K.C, K.D))
     if abs(float(Dp[0, 0] * Dk[0, 0]) + 1.0) < 1e-12:

@@ -30,10 +30,10 @@ import control as ct
 import numpy as np
 import scipy.linalg
 
-from derive.controllers import _as_siso_ss
+from derive.lti import as_siso
 from derive.errors import ReductionError
 
-__all__ = ["StableSplit", "stabsep", "default_eps", "check_eps", "split_by", "check_system"]
+__all__ = ["StableSplit", "stabsep", "default_eps", "check_eps", "split_by"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -68,12 +68,6 @@ def check_eps(eps, A, who):
     if not np.isfinite(eps) or eps < 0:
         raise ReductionError(f"{who}: eps: expected a finite number >= 0 but found {eps!r}")
     return eps
-
-
-def check_system(sys, who):
-    """SISO continuous-time StateSpace with finite entries (errors otherwise)."""
-    sys = _as_siso_ss(sys, who)
-    return sys
 
 
 def split_by(sys, first, who="stabsep", return_transform=False):
@@ -130,7 +124,7 @@ def stabsep(sys, eps=None):
         ``stable`` (with D) and ``unstable`` (D = 0), ``eps`` used and the
         relative residual of the Sylvester equation.
     """
-    sys = check_system(sys, "stabsep")
+    as_siso(sys, "stabsep")
     eps = check_eps(eps, sys.A, "stabsep")
     gs, gu, res = split_by(sys, lambda re, im: re < -eps)
     return StableSplit(stable=gs, unstable=gu, eps=eps, sylvester_residual=res)

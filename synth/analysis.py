@@ -44,24 +44,11 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
-from derive.errors import SystemTypeError
+from derive.errors import InputError, SystemTypeError
+from derive.lti import as_siso
 
 __all__ = ["ParityInterlacing", "PerformanceLimits", "parity_interlacing", "performance_limits",
-           "siso_poles_zeros", "unstable_pole_residues"]
-
-
-def _check_siso(G, what="G"):
-    if not isinstance(G, ct.StateSpace):
-        if isinstance(G, ct.TransferFunction):
-            G = ct.ss(G)
-        else:
-            raise SystemTypeError(f"{what}: expected a control.StateSpace but found {type(G).__name__}")
-    if G.ninputs != 1 or G.noutputs != 1:
-        raise SystemTypeError(f"{what}: expected a SISO system (1, 1) but found "
-                              f"({G.noutputs}, {G.ninputs}) outputs/inputs")
-    if not G.isctime():
-        raise SystemTypeError(f"{what}: expected a continuous-time system but found dt={G.dt}")
-    return G
+           "siso_poles_zeros", "unstable_pole_residues", "minimal_effort_bound"]
 
 
 def siso_poles_zeros(G, tol=1e-8):
@@ -73,7 +60,7 @@ def siso_poles_zeros(G, tol=1e-8):
     same tolerance dropped.  ``zero_at_infinity`` is True for a strictly proper
     system.
     """
-    G = _check_siso(G)
+    as_siso(G, "G")
     Gm = ct.minreal(G, verbose=False) if G.nstates else G
     poles = np.linalg.eigvals(Gm.A) if Gm.nstates else np.zeros(0, complex)
     zeros = np.asarray(ct.zeros(Gm), complex) if Gm.nstates else np.zeros(0, complex)
@@ -184,7 +171,7 @@ def unstable_pole_residues(G, tol=1e-8):
     Residues of a SISO plant at its simple poles with Re > 0, from left/right
     eigenvectors (r = C v w^H B / (w^H v)), never from polynomial coefficients.
     """
-    G = _check_siso(G)
+    as_siso(G, "G")
     Gm = ct.minreal(G, verbose=False)
     A, B, C = (np.asarray(m, float) for m in (Gm.A, Gm.B, Gm.C))
     lam, V = np.linalg.eig(A)
@@ -276,7 +263,7 @@ def performance_limits(G, tol=1e-8):
     ----------
     Skogestad & Postlethwaite (2005), Theorems 5.3-5.5 and eq. (5.60)-(5.61).
     """
-    G = _check_siso(G)
+    as_siso(G, "G")
     poles, zeros, at_inf = siso_poles_zeros(G, tol)
     up = [p for p in poles if p.real > 0.0]
     zc = [z for z in zeros if z.real >= 0.0]
@@ -323,3 +310,28 @@ def performance_limits(G, tol=1e-8):
                              stable_version_at_poles=tuple(gs_vals), effort_min=float(effort),
                              sensitivity_at_zero_frequency=1.0 if has_zero_at_0 else None,
                              integral_action_possible=ia, integral_action_reason=ia_reason)
+
+
+def minimal_effort_bound(G, tol=1e-8):
+    """b = minimal_effort_bound(G): min ||KS||inf over every stabilising K, for one real unstable pole p.
+
+    The :attr:`PerformanceLimits.effort_min` of :func:`performance_limits`,
+    1/|G_s(p)| with G_s = G (s - p)/(s + p); for a plant with exactly one
+    real unstable pole the bound is attained (Glover 1986), so it is the
+    minimal control effort of the plant.
+
+    Raises
+    ------
+    InputError
+        If G does not have exactly one real unstable pole.
+
+    References
+    ----------
+    Skogestad & Postlethwaite (2005), section 5.10; Glover (1986).
+    """
+    lim = performance_limits(G, tol)
+    up = lim.unstable_poles
+    if len(up) != 1 or up[0].imag != 0.0:
+        raise InputError(f"minimal_effort_bound: expected exactly one real unstable pole but found "
+                         f"{[complex(p) for p in up]}")
+    return lim.effort_min

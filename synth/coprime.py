@@ -46,7 +46,7 @@ import numpy as np
 from derive.controllers import zpk_to_ss
 from derive.errors import AssumptionError
 
-from .analysis import _check_siso
+from derive.lti import as_siso
 
 __all__ = ["CoprimeFactors", "coprime_factors", "youla_controller", "mirrored_targets"]
 
@@ -113,7 +113,7 @@ def coprime_factors(G, poles_M=None, poles_observer=None):
     -------
     CoprimeFactors
     """
-    G = _check_siso(G)
+    as_siso(G, "G")
     A, B, C, D = (np.asarray(m, float) for m in (G.A, G.B, G.C, G.D))
     n = A.shape[0]
     if n == 0:
@@ -148,7 +148,7 @@ def youla_controller(cf, Q):
     (see the module docstring); order n + order(Q), no cancellations.  K is in
     the project's convention U = K (r - alpha).
     """
-    Q = _check_siso(Q, "Q")
+    as_siso(Q, "Q")
     A, B, C, D = (np.asarray(m, float) for m in (cf.G.A, cf.G.B, cf.G.C, cf.G.D))
     F, L = cf.F, cf.L
     # the innovation of the observer is -(M~ e + N~ u) (left factors); the formula needs

@@ -4,11 +4,12 @@
 independently of the method that produced it:
 
 * closed-loop stability from ALL eigenvalues of the plant + controller
-  interconnection (ARCHITECTURE.md: A_cl = [[A - B D_k C, B C_k], [-B_k C, A_k]])
-  and of the weighted interconnection (plant, weights, controller);
-* gamma_checked = H-inf norm of the weighted closed loop w -> [z_S, z_KS, z_T]
-  (:func:`synth.weights.weighted_objective`, SLICOT ``AB13DD`` through
-  python-control), not the solver's number.
+  interconnection (:func:`derive.lti.classify_poles` of
+  :func:`derive.lti.closed_loop_system`) and of the weighted interconnection
+  (plant, weights, controller);
+* gamma_checked = H-inf norm (:func:`derive.lti.hinf_norm`) of the weighted
+  closed loop w -> [z_S, z_KS, z_T] (:func:`synth.weights.weighted_objective`),
+  not the solver's number.
 """
 
 from __future__ import annotations
@@ -17,9 +18,10 @@ import math
 from dataclasses import dataclass, field
 
 import control as ct
-import numpy as np
 
-from .weights import MixedSensitivityWeights, closed_loop_poles, hinf_norm, weighted_objective
+from derive.lti import classify_poles, closed_loop_system, hinf_norm, is_stable
+
+from .weights import MixedSensitivityWeights, weighted_objective
 
 __all__ = ["SynthesisResult", "certify"]
 
@@ -96,8 +98,8 @@ def certify(method, G, K, weights, gamma, gamma_opt=None, plant_name="plant", de
     weighted mixed-sensitivity closed loop of ``weights``.
     ``weights_record`` is stored in the result when ``weights`` is None.
     """
-    poles = closed_loop_poles(G, K)
-    stable = bool(np.all(poles.real < 0))
+    st = classify_poles(closed_loop_system(G, K).A)
+    stable = st.stable
     g_chk = math.inf
     cl = None
     if objective is not None:
@@ -105,12 +107,11 @@ def certify(method, G, K, weights, gamma, gamma_opt=None, plant_name="plant", de
     elif weights is not None:
         cl = weighted_objective(G, K, weights)
     if cl is not None:
-        wpoles = np.linalg.eigvals(cl.A) if cl.nstates else np.zeros(0)
-        stable = stable and bool(np.all(wpoles.real < 0))
-        g_chk = hinf_norm(cl) if stable else math.inf
+        stable = stable and is_stable(cl.A)
+        g_chk = hinf_norm(cl)[0] if stable else math.inf
     return SynthesisResult(method=method, controller=K, gamma=float(gamma), gamma_checked=float(g_chk),
                            gamma_opt=None if gamma_opt is None else float(gamma_opt),
-                           closed_loop_poles=tuple(complex(p) for p in poles),
+                           closed_loop_poles=st.poles,
                            closed_loop_stable=stable,
                            weights=weights if weights is not None else weights_record,
                            order=int(K.nstates), plant_name=plant_name, details=tuple(details))

@@ -53,7 +53,10 @@ import numpy as np
 from derive.errors import AssumptionError, InfeasibleError, SystemTypeError
 
 from .scaling import prescale, unscale_controller
-from .weights import closed_loop_matrix, hinf_norm
+from derive.errors import InputError
+from derive.lti import hinf_norm, is_stable
+
+from .weights import lower_lft_matrix
 
 __all__ = ["RiccatiSolution", "check_assumptions", "hinfsyn_riccati", "invariant_zeros",
            "synthesize_riccati"]
@@ -168,13 +171,13 @@ def _attempt(sp, P, nmeas, ncon, gamma):
     if not np.all(np.isfinite(np.asarray(K.A))):
         return None
     try:
-        Acl = closed_loop_matrix(P, K, nmeas, ncon)
-    except AssumptionError:
+        Acl = lower_lft_matrix(P, K, nmeas, ncon)
+    except InputError:
         return None
-    if np.max(np.linalg.eigvals(Acl).real) >= 0:
+    if not is_stable(Acl):
         return None
     cl = P.lft(K, nu=ncon, ny=nmeas)
-    norm = hinf_norm(cl)
+    norm = hinf_norm(cl)[0]
     if not norm <= gamma * (1 + 1e-6):
         return None
     return K, norm, tuple(float(v) for v in rcond)

@@ -70,13 +70,13 @@ import numpy as np
 
 from derive.errors import AssumptionError, InputError, SystemTypeError
 from derive.linearize import linear_plant
+from derive.lti import as_siso, closed_loop_matrix
 
-from .analysis import _check_siso, performance_limits
+from .analysis import performance_limits
 
 __all__ = ["MixedSensitivityWeights", "WeightKnobs", "default_weights", "make_weights",
            "fit_uncertainty_weight", "generalized_plant", "weighted_objective",
-           "check_weights_feasible", "multiplicative_spread", "closed_loop_matrix",
-           "closed_loop_poles", "hinf_norm", "FREQUENCY_GRID"]
+           "check_weights_feasible", "multiplicative_spread", "lower_lft_matrix", "FREQUENCY_GRID"]
 
 FREQUENCY_GRID = np.logspace(-3, 4, 400)
 
@@ -187,7 +187,9 @@ def multiplicative_spread(plants, omega=FREQUENCY_GRID):
 
     max_i |G_i(jw)/G_0(jw) - 1| on ``omega`` (G_0 the first, nominal plant).
     """
-    plants = [_check_siso(G, f"plant {i}") for i, G in enumerate(plants)]
+    plants = list(plants)
+    for i, G in enumerate(plants):
+        as_siso(G, f"plant {i}")
     if len(plants) < 2:
         return np.zeros_like(omega)
     f0 = plants[0].frequency_response(omega).complex.reshape(-1)
@@ -335,7 +337,7 @@ def generalized_plant(G, weights):
     :func:`weighted_objective`).  States (``augw``'s order): W_S, W_KS, W_T,
     then the plant.
     """
-    G = _check_siso(G)
+    as_siso(G, "G")
     if not isinstance(weights, MixedSensitivityWeights):
         raise SystemTypeError(f"expected MixedSensitivityWeights but found {type(weights).__name__}")
     with warnings.catch_warnings():
@@ -346,87 +348,20 @@ def generalized_plant(G, weights):
                  name="generalized_plant")
 
 
-def closed_loop_matrix(P, K, nmeas=1, ncon=1):
-    """A_cl = closed_loop_matrix(P, K): state matrix of the lower LFT (u = K y).
+def lower_lft_matrix(P, K, nmeas=1, ncon=1):
+    """A_cl = lower_lft_matrix(P, K): state matrix of the lower LFT u = K y of a generalised plant.
 
-    Built from the blocks directly (no feedback helper), so that its
-    eigenvalues are all poles of the interconnection, hidden modes included.
-    Raises :class:`AssumptionError` if I - D22 D_K is singular.
+    The measurement y (the last ``nmeas`` outputs) and control u (the last
+    ``ncon`` inputs) of P close the loop u = K y, which is the loop
+    U = K_neg (0 - y) of :func:`derive.lti.closed_loop_matrix` with
+    K_neg = (A_k, -B_k, C_k, -D_k); states [P, K], hidden modes included.
+    Raises :class:`derive.errors.InputError` if I - D22 D_K is singular.
     """
     A, B, C, D = (np.asarray(m, float) for m in (P.A, P.B, P.C, P.D))
-    B2, C2, D22 = B[:, -ncon:], C[-nmeas:, :], D[-nmeas:, -ncon:]
-    Ak, Bk, Ck, Dk = (np.atleast_2d(np.asarray(m, float)) for m in (K.A, K.B, K.C, K.D))
-    nk = Ak.shape[0] if K.nstates else 0
-    E = np.eye(nmeas) - D22 @ Dk
-    if abs(np.linalg.det(E)) < 1e-12:
-        raise AssumptionError("closed loop ill-posed: I - D22 D_K is singular")
-    Ei = np.linalg.inv(E)
-    # y = C2 x + D22 u (+D21 w), u = Ck xk + Dk y
-    # => y = Ei (C2 x + D22 Ck xk), u = Ck xk + Dk y
-    Yx, Yk = Ei @ C2, Ei @ D22 @ Ck if nk else np.zeros((nmeas, 0))
-    Ux, Uk = Dk @ Yx, (Ck + Dk @ Yk) if nk else np.zeros((ncon, 0))
-    top = np.hstack([A + B2 @ Ux, B2 @ Uk])
-    if not nk:
-        return top
-    bot = np.hstack([Bk @ Yx, Ak + Bk @ Yk])
-    return np.vstack([top, bot])
-
-
-def closed_loop_poles(G, K):
-    """poles = closed_loop_poles(G, K): eigenvalues of the plant+controller loop U = K(r - alpha).
-
-    A_cl = [[A - B D_k C, B C_k], [-B_k C, A_k]] (ARCHITECTURE.md, for D_G = 0;
-    the general case is handled through I + D_G D_k).
-    """
-    G = _check_siso(G)
-    # negative feedback = LFT of [0, 1; ... ] with y = -alpha
-    Pneg = ct.ss(G.A, np.hstack([np.zeros((G.nstates, 1)), G.B]), -G.C, np.hstack([[[0.0]], -np.asarray(G.D)]))
-    return np.linalg.eigvals(closed_loop_matrix(Pneg, K))
-
-
-def _sigma_max(sys, w):
-    fr = sys.frequency_response(np.atleast_1d(w)).complex  # (p, m, N)
-    fr = fr.reshape(sys.noutputs, sys.ninputs, -1)
-    if sys.ninputs == 1 or sys.noutputs == 1:
-        return np.sqrt(np.sum(np.abs(fr) ** 2, axis=(0, 1)))
-    return np.array([np.linalg.norm(fr[:, :, k], 2) for k in range(fr.shape[2])])
-
-
-def hinf_norm(sys):
-    """gamma = hinf_norm(sys): H-inf norm of a stable StateSpace.
-
-    SLICOT AB13DD (python-control ``linfnorm``, tol 1e-10), cross-checked
-    against a frequency grid placed around every pole modulus: AB13DD at
-    tol 1e-10 has been seen to return ~1.0 for a system whose peak is 1.61
-    (validate/closed_loop.py), so if the grid finds more than AB13DD
-    claims, the grid peak is refined locally (bounded scalar search) and
-    AB13DD is re-run at tol 1e-6; the largest value is returned.  inf for a
-    system with a pole in the closed RHP.
-    """
-    if sys.nstates and np.max(np.linalg.eigvals(np.asarray(sys.A)).real) >= 0:
-        return math.inf
-    if not sys.nstates:
-        return float(np.linalg.norm(np.asarray(sys.D), 2))
-    g_ab = float(ct.linfnorm(sys, tol=1e-10)[0])
-    lam = np.abs(np.linalg.eigvals(np.asarray(sys.A)))
-    lam = lam[lam > 0]
-    lo = max(float(np.min(lam)) if lam.size else 1.0, 1e-12) * 1e-3
-    hi = (float(np.max(lam)) if lam.size else 1.0) * 1e3
-    w = np.unique(np.concatenate([[0.0], np.logspace(np.log10(lo), np.log10(hi), 600), lam]))
-    sig = _sigma_max(sys, w)
-    k = int(np.argmax(sig))
-    g_grid = float(sig[k])
-    if g_grid <= g_ab * (1 + 1e-6):
-        return g_ab
-    from scipy.optimize import minimize_scalar
-
-    a, b = w[max(k - 1, 0)], w[min(k + 1, w.size - 1)]
-    if b > a:
-        r = minimize_scalar(lambda x: -float(_sigma_max(sys, x)[0]), bounds=(a, b), method="bounded",
-                            options={"xatol": 1e-10 * max(b, 1e-300)})
-        g_grid = max(g_grid, -float(r.fun))
-    g_ab6 = float(ct.linfnorm(sys, tol=1e-6)[0])
-    return max(g_grid, g_ab6)
+    Ak, Bk, Ck, Dk = (np.asarray(m, float).reshape(s) for m, s in
+                      ((K.A, (K.nstates, K.nstates)), (K.B, (K.nstates, nmeas)),
+                       (K.C, (ncon, K.nstates)), (K.D, (ncon, nmeas))))
+    return closed_loop_matrix(A, B[:, -ncon:], C[-nmeas:, :], D[-nmeas:, -ncon:], Ak, -Bk, Ck, -Dk)
 
 
 def weighted_objective(G, K, weights):
@@ -437,8 +372,8 @@ def weighted_objective(G, K, weights):
     H-inf re-checks: ``hinf_norm(weighted_objective(G, K, w))``.
     """
     P = generalized_plant(G, weights)
-    K = _check_siso(K, "K")
-    A_cl = closed_loop_matrix(P, K)
+    as_siso(K, "K")
+    A_cl = lower_lft_matrix(P, K)
     A, B, C, D = (np.asarray(m, float) for m in (P.A, P.B, P.C, P.D))
     B1, B2 = B[:, :1], B[:, 1:]
     C1, C2 = C[:3, :], C[3:, :]

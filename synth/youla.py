@@ -54,24 +54,15 @@ import numpy as np
 from derive.controllers import zpk_to_ss
 from derive.errors import AssumptionError, InfeasibleError, SystemTypeError
 
-from .analysis import _check_siso, siso_poles_zeros
+from derive.lti import as_siso, closed_loop_poles, closed_loop_system, hinf_norm, is_stable, ss_zpk
+
+from .analysis import siso_poles_zeros
 from .coprime import coprime_factors, youla_controller
 from .nevanlinna_pick import interpolant
 from .result import certify
-from .weights import MixedSensitivityWeights, hinf_norm
+from .weights import MixedSensitivityWeights
 
 __all__ = ["synthesize_youla", "interpolation_data", "compare_with_paper", "PaperComparison"]
-
-
-def _zpk(sys, tol=1e-9):
-    sysm = ct.minreal(sys, tol=tol, verbose=False) if sys.nstates else sys
-    poles = np.linalg.eigvals(sysm.A) if sysm.nstates else np.zeros(0, complex)
-    zeros = np.asarray(ct.zeros(sysm), complex) if sysm.nstates else np.zeros(0, complex)
-    # gain from the response at a point away from poles and zeros
-    s0 = 1j * (1.0 + float(np.max(np.abs(np.concatenate([poles, zeros, [0]])))))
-    val = complex(sysm(s0))
-    k = val * np.prod(s0 - poles) / np.prod(s0 - zeros) if zeros.size or poles.size else val
-    return _snap(zeros), _snap(poles), k
 
 
 def _snap(roots, rtol=1e-6):
@@ -103,9 +94,8 @@ def _minimal_controller(G, K, rtol=1e-2, check_rtol=1e-2):
     and keep the result only if its frequency response matches K within
     ``check_rtol`` on 10^-3..10^4 rad/s and the loop is still stable.
     """
-    from .weights import closed_loop_poles
-
-    z, p, k = _zpk(K, tol=1e-10)
+    z, p, k = ss_zpk(K, minimal_tol=1e-10, what="K")
+    z, p = _snap(z), _snap(p)
     z2, p2 = _cancel(z, p, rtol)
     if len(z2) > len(p2):
         return K, 0.0
@@ -117,7 +107,7 @@ def _minimal_controller(G, K, rtol=1e-2, check_rtol=1e-2):
     a = K.frequency_response(w).complex.ravel()
     b = Km.frequency_response(w).complex.ravel()
     err = float(np.max(np.abs(a - b) / np.maximum(np.abs(a), 1e-300)))
-    if err <= check_rtol and np.all(closed_loop_poles(G, Km).real < 0):
+    if err <= check_rtol and is_stable(closed_loop_system(G, Km).A):
         return Km, err
     return K, 0.0
 
@@ -203,7 +193,7 @@ def synthesize_youla(G, weights=None, sensitivity_weight=None, level_margin=0.01
         closed loop, ``gamma_opt`` = the level bound max(Pick, boundary).
     """
     t0 = time.perf_counter()
-    G = _check_siso(G)
+    as_siso(G, "G")
     G = ct.minreal(G, verbose=False)
     if sensitivity_weight is None:
         W = ct.ss([], [], [], [[1.0]])
@@ -214,7 +204,8 @@ def synthesize_youla(G, weights=None, sensitivity_weight=None, level_margin=0.01
         W = weights.W_S
         wname = "W_S"
     else:
-        W = _check_siso(sensitivity_weight, "sensitivity_weight")
+        W = sensitivity_weight
+        as_siso(W, "sensitivity_weight")
         wname = "user"
     Dw = float(np.asarray(W.D)[0, 0])
     if Dw == 0.0:
@@ -235,21 +226,22 @@ def synthesize_youla(G, weights=None, sensitivity_weight=None, level_margin=0.01
     level = (1.0 + level_margin) * g_bound
     npsol = interpolant(pts, vals, level, boundary=boundary, corner=a)
     F = npsol.F
-    f_norm = hinf_norm(F)
+    f_norm = hinf_norm(F)[0]
     cf = coprime_factors(G)
     Winv = ct.ss(W.A - W.B @ W.C / Dw, W.B / Dw, -W.C / Dw, [[1.0 / Dw]]) if W.nstates else \
         ct.ss([], [], [], [[1.0 / Dw]])
     S_design = F * Winv
     R = cf.M * cf.Y - S_design
     U = cf.M * cf.N
-    r_norm = hinf_norm(R)
-    if r_norm <= 1e-10 * max(1.0, hinf_norm(cf.M * cf.Y), f_norm):
+    r_norm = hinf_norm(R)[0]
+    if r_norm <= 1e-10 * max(1.0, hinf_norm(cf.M * cf.Y)[0], f_norm):
         # T - F/W vanishes identically (e.g. a stable plant whose Bezout pair is K0 = 0 and F = W):
         # Q = 0, and its zeros would be rounding noise
         qz, qp, kq = [], [], 0.0
     else:
-        zr, pr, kr = _zpk(R)
-        zu, pu, ku = _zpk(U)
+        zr, pr, kr = ss_zpk(R, minimal_tol=1e-9, what="R")
+        zu, pu, ku = ss_zpk(U, minimal_tol=1e-9, what="U")
+        zr, pr, zu, pu = _snap(zr), _snap(pr), _snap(zu), _snap(pu)
         # Q = R/U: zeros zr + pu, poles pr + zu, then cancel pairs
         qz, qp = _cancel(zr + pu, pr + zu)
         kq = kr / ku
@@ -267,8 +259,7 @@ def synthesize_youla(G, weights=None, sensitivity_weight=None, level_margin=0.01
         jp = [-1.0 / tau] * max(excess, 0)
         Qj = zpk_to_ss(np.array(qz, complex), np.array(qp + jp, complex), kq * (1.0 / tau) ** len(jp))
         K = youla_controller(cf, Qj)
-        S = ct.feedback(ct.ss([], [], [], [[1.0]]), G * K)
-        ws = hinf_norm(W * S)
+        ws = hinf_norm(W * closed_loop_system(G, K)[1, 0])[0]
         best = (K, Qj, tau, ws)
         steps += 1
         if ws <= f_norm * (1 + rolloff_tol) or steps >= max_rolloff_steps or excess <= 0:
@@ -280,7 +271,7 @@ def synthesize_youla(G, weights=None, sensitivity_weight=None, level_margin=0.01
     elapsed = time.perf_counter() - t0
 
     def objective(Gp, Kp):
-        return W * ct.feedback(ct.ss([], [], [], [[1.0]]), Gp * Kp)
+        return W * closed_loop_system(Gp, Kp)[1, 0]
 
     details = [("sensitivity_weight", wname), ("interior_points", list(pts)),
                ("interior_values", list(vals)), ("boundary", {str(k): v for k, v in boundary.items()}),
@@ -292,7 +283,7 @@ def synthesize_youla(G, weights=None, sensitivity_weight=None, level_margin=0.01
                   details=tuple(details), objective=objective)
     if isinstance(weights, MixedSensitivityWeights) and res.closed_loop_stable:
         from .weights import weighted_objective
-        mixed = hinf_norm(weighted_objective(G, K, weights))
+        mixed = hinf_norm(weighted_objective(G, K, weights))[0]
         res = certify("youla", G, K, None, gamma=f_norm, gamma_opt=g_bound, plant_name=plant_name,
                       details=tuple(details + [("mixed_gamma", mixed)]), objective=objective,
                       weights_record=weights)
@@ -334,8 +325,6 @@ def compare_with_paper(G, res, name="R15"):
     """
     from derive.controllers import paper_controller
 
-    from .weights import closed_loop_poles
-
     Kp = paper_controller(name).ss
     kp = np.linalg.eigvals(Kp.A) if Kp.nstates else np.zeros(0)
     scale = max(1.0, float(np.max(np.abs(kp)))) if kp.size else 1.0
@@ -345,14 +334,14 @@ def compare_with_paper(G, res, name="R15"):
     g = G.frequency_response(w).complex.ravel()
     k = Kp.frequency_response(w).complex.ravel()
     S = 1.0 / (1.0 + g * k)
-    one = ct.ss([], [], [], [[1.0]])
     K = res.controller
+    cl = closed_loop_system(G, K)
     return PaperComparison(
         paper_name=name, paper_order=int(Kp.nstates), design_order=int(res.order),
         paper_integrators=n_int, paper_real_rhp_poles=n_rhp,
         paper_closed_loop_abscissa=float(np.max(closed_loop_poles(G, Kp).real)),
         design_closed_loop_abscissa=float(res.spectral_abscissa),
         paper_sensitivity_peak=float(np.max(np.abs(S))),
-        design_sensitivity_peak=hinf_norm(ct.feedback(one, G * K)),
+        design_sensitivity_peak=hinf_norm(cl[1, 0])[0],
         paper_effort_peak=float(np.max(np.abs(k * S))),
-        design_effort_peak=hinf_norm(ct.feedback(K, G)))
+        design_effort_peak=hinf_norm(cl[2, 0])[0])

@@ -132,7 +132,7 @@ def test_static_gain_and_controller_object_input():
 
 
 def test_save_refuses_transfer_function_objects(tmp_path):
-    with pytest.raises(SystemTypeError, match="expected a control.StateSpace but found a TransferFunction"):
+    with pytest.raises(SystemTypeError, match="expected a control.StateSpace but found TransferFunction"):
         save_controller(tmp_path / "x.json", ct.tf([1], [1, 1]))
     assert not (tmp_path / "x.json").exists()
 

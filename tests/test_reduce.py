@@ -10,7 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from derive.controllers import paper_controller
-from derive.errors import AssumptionError, ControllerSpecError, ReductionError
+from derive.errors import AssumptionError, InputError, ReductionError
 from reduce import (METHODS, balancmr, bstmr, frequency_domain_gramians, ncfmr, reduce, stabsep,
                     zhou, zilouchian)
 from reduce.balanced import ctrb_factor, hankel_singular_values, obsv_factor
@@ -402,7 +402,7 @@ def test_reduce_rejects_bad_requests():
     with pytest.raises(ReductionError, match=r"balancmr: keeps all 3 unstable poles .* order must be >= 3 but found 2"):
         reduce(R15, 2, method="balancmr")
     bad = ct.ss([[np.nan]], [[1.0]], [[1.0]], [[0.0]])
-    with pytest.raises(ControllerSpecError, match=r"A contains non-finite entries"):
+    with pytest.raises(InputError, match=r"balancmr: expected finite matrices but found inf or nan entries in A"):
         reduce(bad, 0, method="balancmr")
     with pytest.raises(ReductionError, match=r"unexpected keyword"):
         reduce(R15, 4, method="ncfmr", beta=1.0)

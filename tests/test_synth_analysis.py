@@ -10,7 +10,7 @@ from hypothesis import HealthCheck, assume, given, settings, strategies as st
 from derive import load_parameters, linear_plant
 from derive.errors import SystemTypeError
 from synth.analysis import parity_interlacing, performance_limits
-from synth.weights import closed_loop_poles, hinf_norm
+from derive.lti import closed_loop_poles, hinf_norm
 
 
 def observer_controller(G, poles_f, poles_l):
@@ -88,9 +88,9 @@ def test_effort_bound_holds_for_stabilizing_controllers(nominal):
         KS = ct.feedback(K, nominal)
         S = ct.feedback(ct.ss([], [], [], [[1.0]]), nominal * K)
         T = ct.feedback(nominal * K, ct.ss([], [], [], [[1.0]]))
-        assert hinf_norm(KS) >= lim.effort_min * (1 - 1e-9)
-        assert hinf_norm(S) >= 1.0 - 1e-9
-        assert hinf_norm(T) >= 1.0 - 1e-9
+        assert hinf_norm(KS)[0] >= lim.effort_min * (1 - 1e-9)
+        assert hinf_norm(S)[0] >= 1.0 - 1e-9
+        assert hinf_norm(T)[0] >= 1.0 - 1e-9
 
 
 def test_sensitivity_bounds_and_integral_action(nominal):
@@ -112,7 +112,7 @@ def test_sensitivity_bounds_and_integral_action(nominal):
 def test_bad_input():
     with pytest.raises(SystemTypeError, match="expected a control.StateSpace"):
         parity_interlacing(np.eye(2))
-    with pytest.raises(SystemTypeError, match=r"expected a SISO system \(1, 1\) but found \(2, 1\)"):
+    with pytest.raises(SystemTypeError, match=r"G: expected a SISO system \(1 input, 1 output\) but found 1 inputs and 2 outputs"):
         performance_limits(ct.ss(np.eye(1) * -1, [[1.0]], [[1.0], [2.0]], [[0.0], [0.0]]))
 
 

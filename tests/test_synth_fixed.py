@@ -1,9 +1,10 @@
 """Tests of the fixed-structure search (synth/fixed*.py).
 
-Everything a result claims is re-checked here with code that the search does
-not use: closed-loop poles by synth.weights.closed_loop_poles (LFT-based),
+Everything a result claims is re-checked here: closed-loop poles of the full
+interconnection (derive.lti, itself checked against python-control's feedback),
 H-inf norms of synth.weights.weighted_objective (python-control augw
-interconnection) by AB13DD, the minimal-effort bound by synth.analysis.
+interconnection, not the search's weighted_closed_loop), the minimal-effort
+bound against its closed form.
 """
 
 from __future__ import annotations
@@ -21,11 +22,13 @@ from hypothesis import assume, given, settings, strategies as st
 from derive import linear_plant, load_parameters
 from derive.errors import InputError, SystemTypeError
 from synth import fixed
-from synth.fixed.certify import certify_plant, controller_poles_report, minimal_effort_bound
-from synth.fixed.core import (closed_loop_matrix, controller_ss, design_plant_set, frequency_data,
+from derive.lti import closed_loop_poles, hinf_norm
+from synth.analysis import minimal_effort_bound
+from synth.fixed.certify import certify_plant, controller_poles_report
+from synth.fixed.core import (controller_ss, design_plant_set, frequency_data,
                               grid_objective, make_structure, theta_from_ss)
 from synth.fixed.seeds import closed_loop_abscissas, stabilising_seeds
-from synth.weights import closed_loop_poles, default_weights, hinf_norm, weighted_objective
+from synth.weights import default_weights, weighted_objective
 
 warnings.filterwarnings("ignore", category=FutureWarning)
 
@@ -81,7 +84,7 @@ def test_controller_parity_and_no_integrator(res2):
 
 
 def test_worst_case_gamma_recomputed_exactly(res2, plants, weights):
-    gammas = {name: hinf_norm(weighted_objective(G, res2.controller, weights)) for name, G in plants}
+    gammas = {name: hinf_norm(weighted_objective(G, res2.controller, weights))[0] for name, G in plants}
     worst = max(gammas, key=gammas.get)
     assert res2.worst_case_gamma == pytest.approx(gammas[worst], rel=0.01)
     assert gammas[res2.worst_case_plant] == pytest.approx(gammas[worst], rel=1e-6)
@@ -146,11 +149,11 @@ def test_state_space_round_trip_of_parameters(theta, w0):
 
 @settings(max_examples=25, deadline=None)
 @given(st.lists(st.floats(-50, 50), min_size=5, max_size=5))
-def test_closed_loop_matrix_matches_lft_poles(theta):
+def test_closed_loop_poles_match_control_feedback(theta):
     G = linear_plant(load_parameters().nominal, "nominal").ss
     K = controller_ss(np.array(theta), make_structure("tf", 2), 6.9)
-    mine = np.sort_complex(np.linalg.eigvals(closed_loop_matrix(G, K)))
-    ref = np.sort_complex(closed_loop_poles(G, K))
+    mine = np.sort_complex(closed_loop_poles(G, K))
+    ref = np.sort_complex(ct.feedback(ct.series(K, G), 1).poles())   # python-control's own interconnection
     assert np.allclose(mine, ref, rtol=1e-6, atol=1e-6 * (1 + np.max(np.abs(ref))))
 
 
@@ -161,8 +164,9 @@ def test_grid_objective_never_exceeds_exact_norm(ps, weights, res2):
     fd = frequency_data(plants, weights, np.logspace(-3, 5, 300), res2.detail("w0"))
     f = grid_objective(th, s, fd)
     for i, p in enumerate(plants.plants):
-        exact = hinf_norm(weighted_objective(p.ss, res2.controller, weights))
-        # synth.weights.hinf_norm = control.norm(p="inf"), AB13DD with relative tolerance 1e-6
+        exact = hinf_norm(weighted_objective(p.ss, res2.controller, weights))[0]
+        # derive.lti.hinf_norm: within [gamma, (1 + 2e-9) gamma]; the grid objective evaluates the
+        # responses by their eigen-decompositions, a different rounding
         assert np.max(f[i]) <= exact * (1 + 1e-5)
 
 
@@ -239,7 +243,7 @@ def test_other_structures_are_certified_independently(ps, weights, plants, struc
     gammas = {}
     for name, G in plants:
         assert np.all(closed_loop_poles(G, K).real < 0), name
-        gammas[name] = hinf_norm(weighted_objective(G, K, weights))
+        gammas[name] = hinf_norm(weighted_objective(G, K, weights))[0]
     assert res.worst_case_gamma == pytest.approx(max(gammas.values()), rel=0.01)
     assert res.certified
 
@@ -275,26 +279,11 @@ def test_order2_target_effort_within_twice_the_minimal_bound(res2):
 @settings(max_examples=30, deadline=None)
 @given(st.floats(0.1, 20.0), st.floats(0.1, 20.0), st.floats(0.05, 30.0), st.floats(-10.0, 10.0),
        st.floats(0.01, 100.0))
-def test_minimal_effort_bound_matches_synth_analysis_on_random_plants(p, a, b, z, k):
-    from synth.analysis import performance_limits
+def test_minimal_effort_bound_matches_the_closed_form_on_random_plants(p, a, b, z, k):
     assume(abs(z + p) > 0.1 and abs(p - a) > 1e-3)     # the zero -z must not cancel the pole p
     G = ct.ss(ct.tf([k, k * z], np.polymul([1.0, -p], np.polymul([1.0, a], [1.0, b]))))
     mine = minimal_effort_bound(G)
-    ref = performance_limits(G).effort_min
+    # G = k (s + z)/((s - p)(s + a)(s + b)): G_s(p) = k (p + z)/(2 p (p + a)(p + b)) (Skogestad &
+    # Postlethwaite 2005, sec. 5.10)
+    ref = 2 * p * abs(p + a) * abs(p + b) / (abs(k) * abs(p + z))
     assert mine == pytest.approx(ref, rel=1e-6)
-
-
-@settings(max_examples=25, deadline=None)
-@given(st.integers(1, 6), st.integers(0, 10_000))
-def test_hinf_norm_is_an_upper_bound_of_the_frequency_response(n, seed):
-    from synth.fixed.certify import hinf_norm as my_norm
-    rng = np.random.default_rng(seed)
-    A = rng.normal(size=(n, n))
-    A -= (np.max(np.linalg.eigvals(A).real) + rng.uniform(0.01, 2.0)) * np.eye(n)   # stable
-    sys = ct.ss(A, rng.normal(size=(n, 1)), rng.normal(size=(1, n)), rng.normal(size=(1, 1)))
-    g, _ = my_norm(sys)
-    w = np.logspace(-3, 3, 2000)
-    resp = np.abs(sys.frequency_response(w).complex.ravel())
-    # contract of hinf_norm: AB13DD at tol 1e-8, grid cross-check at 1e-6 relative (seen: 1.3e-9 below, n=5 seed=0)
-    assert g >= np.max(resp) * (1 - 1e-6)
-    assert g == pytest.approx(hinf_norm(sys), rel=1e-5)      # synth.weights (independent code)

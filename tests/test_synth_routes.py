@@ -10,7 +10,8 @@ from derive.errors import AssumptionError, InfeasibleError, SystemTypeError
 from synth.analysis import parity_interlacing, performance_limits
 from synth.lmi import hinfsyn_lmi, synthesize_lmi
 from synth.riccati import check_assumptions, hinfsyn_riccati, synthesize_riccati
-from synth.weights import (MixedSensitivityWeights, default_weights, generalized_plant, hinf_norm)
+from derive.lti import hinf_norm
+from synth.weights import MixedSensitivityWeights, default_weights, generalized_plant
 
 
 @pytest.fixture(scope="module")
@@ -54,7 +55,7 @@ def test_reported_gamma_matches_recomputed_norm(route, request, problem):
     # independent recomputation: python-control LFT + frequency grid lower bound
     G, W = problem
     cl = generalized_plant(G, W).lft(res.controller)
-    assert hinf_norm(cl) == pytest.approx(res.gamma_checked, rel=1e-6)
+    assert hinf_norm(cl)[0] == pytest.approx(res.gamma_checked, rel=1e-6)
     w = np.logspace(-4, 5, 4000)
     fr = cl.frequency_response(w).complex[:, 0, :]
     assert np.max(np.sqrt(np.sum(np.abs(fr) ** 2, axis=0))) <= res.gamma_checked * (1 + 1e-6)
@@ -75,7 +76,7 @@ def test_stability_from_all_interconnection_eigenvalues(route, request, problem)
     assert parity_interlacing(G).every_stabilizing_controller_unstable
     # the effort limit holds: ||KS|| >= 1/|G_s(p)|
     KS = ct.feedback(res.controller, G)
-    assert hinf_norm(KS) >= performance_limits(G).effort_min
+    assert hinf_norm(KS)[0] >= performance_limits(G).effort_min
 
 
 def test_result_metadata_is_json_ready(riccati):
@@ -135,7 +136,7 @@ def test_lmi_matches_riccati_on_a_small_textbook_problem():
     r = hinfsyn_riccati(P)
     s = hinfsyn_lmi(P)
     assert s.gamma_opt == pytest.approx(r.gamma_opt, rel=1e-3)
-    assert hinf_norm(P.lft(s.K)) <= s.gamma * (1 + 1e-6)
+    assert hinf_norm(P.lft(s.K))[0] <= s.gamma * (1 + 1e-6)
 
 
 @pytest.mark.parametrize("case", ["case1", "case2", "case3", "case4"])

@@ -9,8 +9,9 @@ from hypothesis import given, settings, strategies as st
 
 from derive import load_parameters, linear_plant
 from derive.errors import AssumptionError, InputError, SystemTypeError
-from synth.weights import (WeightKnobs, closed_loop_poles, default_weights, generalized_plant,
-                           hinf_norm, multiplicative_spread, weighted_objective, gamma_lower_bounds)
+from derive.lti import closed_loop_poles, hinf_norm
+from synth.weights import (WeightKnobs, default_weights, generalized_plant, multiplicative_spread,
+                           weighted_objective, gamma_lower_bounds)
 from tests.test_synth_analysis import observer_controller
 
 
@@ -97,7 +98,7 @@ def test_generalized_plant_layout_and_closed_loop(setup):
         assert np.allclose(got, ref, rtol=1e-8, atol=1e-12)
     # python-control's own LFT (u = K y) agrees
     lft = Pg.lft(K)
-    assert hinf_norm(lft) == pytest.approx(hinf_norm(cl), rel=1e-6)
+    assert hinf_norm(lft)[0] == pytest.approx(hinf_norm(cl)[0], rel=1e-6)
 
 
 def test_closed_loop_poles_match_architecture_formula(setup):
@@ -113,35 +114,5 @@ def test_gamma_lower_bounds_hold_for_a_stabilizing_controller(setup):
     P, plants, W = setup
     G = plants[0]
     K = observer_controller(G, [-5, -8, -12], [-20, -25, -30])
-    g = hinf_norm(weighted_objective(G, K, W))
+    g = hinf_norm(weighted_objective(G, K, W))[0]
     assert g >= max(gamma_lower_bounds(G, W).values())
-
-
-def test_hinf_norm_survives_ab13dd_failure():
-    # random 3rd-order loop (numpy seed 403): SLICOT AB13DD via control.linfnorm at tol 1e-10 returns
-    # 1.0, a dense grid shows the peak 1.6119 (found by the validate helper, validate/closed_loop.py)
-    rng = np.random.default_rng(403)
-    n = int(rng.integers(1, 5))
-    A = rng.normal(size=(n, n)) * 2
-    B = rng.normal(size=(n, 1))
-    C = rng.normal(size=(1, n))
-    G = ct.ss(A, B, C, 0)
-    K = observer_controller(G, -1 - np.arange(n) * 0.7, -4 - np.arange(n) * 0.9)
-    S = ct.feedback(ct.ss([], [], [], [[1.0]]), G * K)
-    w = np.logspace(-3, 3, 20000)
-    grid = np.max(np.abs(S.frequency_response(w).complex.ravel()))
-    g = hinf_norm(S)
-    assert grid <= g * (1 + 1e-9) and g <= grid * (1 + 1e-6)
-
-
-@settings(max_examples=30, deadline=None)
-@given(seed=st.integers(0, 10_000), n=st.integers(1, 6))
-def test_hinf_norm_never_below_a_dense_grid(seed, n):
-    rng = np.random.default_rng(seed)
-    A = rng.normal(size=(n, n)) * 3
-    A = A - (np.max(np.linalg.eigvals(A).real) + rng.uniform(0.01, 2.0)) * np.eye(n)  # stable
-    sys = ct.ss(A, rng.normal(size=(n, 1)), rng.normal(size=(2, n)), rng.normal(size=(2, 1)) * 0.1)
-    w = np.logspace(-4, 4, 6000)
-    fr = sys.frequency_response(w).complex[:, 0, :]
-    grid = np.max(np.sqrt(np.sum(np.abs(fr) ** 2, axis=0)))
-    assert hinf_norm(sys) >= grid * (1 - 1e-9)

@@ -11,7 +11,8 @@ from derive import load_parameters, linear_plant
 from derive.errors import AssumptionError, InfeasibleError, InputError
 from synth.coprime import coprime_factors, youla_controller
 from synth.nevanlinna_pick import interpolant, optimal_level, pick_matrix, schur_recursion
-from synth.weights import closed_loop_poles, default_weights, hinf_norm
+from derive.lti import closed_loop_poles, hinf_norm
+from synth.weights import default_weights
 from synth.youla import synthesize_youla
 
 FAST = settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -110,7 +111,7 @@ def test_nevanlinna_pick_real_state_space_with_boundary(data, b0, binf, margin):
         assert complex(F(p)) == pytest.approx(v, abs=1e-7)
     assert complex(F(0.0)) == pytest.approx(b0, abs=1e-7)
     assert float(F.D[0, 0]) == pytest.approx(binf, abs=1e-9)
-    assert hinf_norm(F) <= level * (1 + 1e-7)
+    assert hinf_norm(F)[0] <= level * (1 + 1e-7)
 
 
 def test_nevanlinna_pick_bad_input():
@@ -137,7 +138,7 @@ def test_youla_plain_sensitivity_design(plant, youla_plain):
     assert np.all(closed_loop_poles(G, res.controller).real < 0)
     # the design's sensitivity level equals the closed loop's (issue 3), within the roll-off tolerance
     S = ct.feedback(ct.ss([], [], [], [[1.0]]), G * res.controller)
-    assert hinf_norm(S) == pytest.approx(res.gamma_checked, rel=1e-9)
+    assert hinf_norm(S)[0] == pytest.approx(res.gamma_checked, rel=1e-9)
     assert abs(res.gamma_checked - res.gamma) <= 0.01 * res.gamma
     # performance limit: ||S|| >= 1 (S(0) = 1 from the zero at s = 0), so the design is within 1 % of optimal
     assert 1.0 <= res.gamma_checked <= 1.01
@@ -146,7 +147,7 @@ def test_youla_plain_sensitivity_design(plant, youla_plain):
     kp = np.linalg.eigvals(res.controller.A)
     assert sum(1 for p in kp if abs(p.imag) < 1e-9 and p.real > 0) == 1
     # effort is the price (the paper's problem has no effort term): far above the minimum 860 V/rad
-    assert hinf_norm(ct.feedback(res.controller, G)) > 1e4
+    assert hinf_norm(ct.feedback(res.controller, G))[0] > 1e4
     assert res.detail("mixed_gamma") > 10
 
 

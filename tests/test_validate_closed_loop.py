@@ -10,9 +10,9 @@ from hypothesis import given, settings, strategies as st, example
 
 import derive
 from derive.controllers import load_controller
-from derive.errors import InputError, SystemTypeError
-from validate.closed_loop import (analyze_cases, analyze_closed_loop, closed_loop_matrix, closed_loop_poles,
-                                  closed_loop_system, hinf_norm, loop_margins)
+from derive.errors import SystemTypeError
+from derive.lti import closed_loop_poles, closed_loop_system, loop_margins
+from validate.closed_loop import analyze_cases, analyze_closed_loop
 
 
 def observer_controller(plant, state_poles, observer_poles):
@@ -164,9 +164,9 @@ def test_bad_inputs(nominal, obs):
     with pytest.raises(SystemTypeError, match="controller: expected a control.StateSpace but found TransferFunction"):
         analyze_closed_loop(nominal, ct.tf([1], [1, 1]))
     with pytest.raises(SystemTypeError, match="expected a SISO system .* found 2 inputs"):
-        closed_loop_matrix(nominal, ct.ss(np.eye(2), np.eye(2), np.eye(2), np.zeros((2, 2))))
-    with pytest.raises(InputError, match="continuous-time"):
-        closed_loop_matrix(nominal, ct.ss([[0.5]], [[1]], [[1]], [[0]], 0.01))
+        analyze_closed_loop(nominal, ct.ss(np.eye(2), np.eye(2), np.eye(2), np.zeros((2, 2))))
+    with pytest.raises(SystemTypeError, match="controller: expected the plant's time domain"):
+        analyze_closed_loop(nominal, ct.ss([[0.5]], [[1]], [[1]], [[0]], 0.01))
     with pytest.raises(SystemTypeError, match="ParameterSet"):
         analyze_cases(obs, params={"m_b": 1})
 
@@ -207,38 +207,3 @@ def test_random_plants_separation_principle(seed):
     assert np.max(grid) <= res.S_inf * (1 + 1e-6)
     # (1 % above: near-unit peaks at w -> inf make the Hamiltonian test ill-conditioned closer in)
     assert not hamiltonian_has_axis_eigs(S, res.S_inf * 1.01)
-
-
-def test_hinf_norm_where_ab13dd_at_tol_1e_10_fails():
-    # a random 6th-order sensitivity (hypothesis seed 403): control.linfnorm (SLICOT AB13DD) at its
-    # default tol=1e-10 returns 1.0000000007; the grid and AB13DD at tol=1e-6 give 1.6119
-    rng = np.random.default_rng(403)
-    n = int(rng.integers(1, 5))
-    A = rng.normal(size=(n, n)) * 2
-    B = rng.normal(size=(n, 1))
-    C = rng.normal(size=(1, n))
-    plant = ct.ss(A, B, C, 0)
-    K = observer_controller(plant, -1 - np.arange(n) * 0.7, -4 - np.arange(n) * 0.9)
-    S = closed_loop_system(plant, K)[1, 0]
-    gamma, w_peak = hinf_norm(S)
-    w = np.linspace(0.9 * w_peak, 1.1 * w_peak, 4001)
-    grid = np.max(np.abs(S.frequency_response(w).complex.ravel()))
-    assert grid <= gamma * (1 + 1e-8) and gamma <= grid * (1 + 1e-6)
-    assert gamma == pytest.approx(1.6119, abs=1e-4)
-    assert float(ct.linfnorm(S, tol=1e-6)[0]) == pytest.approx(gamma, rel=1e-6)
-
-
-@settings(max_examples=30, deadline=None)
-@given(st.integers(0, 100_000))
-def test_hinf_norm_random_stable_systems(seed):
-    rng = np.random.default_rng(seed)
-    n = int(rng.integers(1, 7))
-    A = rng.normal(size=(n, n))
-    A = A - (np.max(np.linalg.eigvals(A).real) + rng.uniform(0.05, 2.0)) * np.eye(n)
-    sys = ct.ss(A, rng.normal(size=(n, 1)), rng.normal(size=(1, n)), rng.normal(size=(1, 1)) * rng.integers(0, 2))
-    gamma, w_peak = hinf_norm(sys)
-    w = np.logspace(-3, 3, 4000)
-    grid = np.max(np.abs(sys.frequency_response(w).complex.ravel()))
-    assert grid <= gamma * (1 + 1e-8)
-    assert not hamiltonian_has_axis_eigs(sys, gamma * 1.01)
-    assert float(ct.linfnorm(sys, tol=1e-6)[0]) == pytest.approx(gamma, rel=1e-5)

@@ -10,7 +10,7 @@ import scipy.linalg as sla
 import derive
 from derive.controllers import load_controller
 from derive.errors import InputError, SystemTypeError
-from validate.closed_loop import closed_loop_matrix
+from derive.lti import closed_loop_system
 from validate.simulator import (ClosedLoopSimulator, SensorNoise, reference_trajectory, simulate,
                                 sparse_realisation)
 
@@ -59,7 +59,7 @@ def test_small_tilt_matches_linear_closed_loop(ncfmr2, nominal):
     x0 = [0.01 * DEG, 0, 0]
     res = ClosedLoopSimulator(ncfmr2, step=0.001).simulate(x0, 3.0)
     assert res.saturated_fraction[0] == 0
-    Acl = closed_loop_matrix(derive.linear_plant(nominal).ss, ncfmr2)
+    Acl = closed_loop_system(derive.linear_plant(nominal).ss, ncfmr2).A
     z0 = np.concatenate([x0, np.zeros(ncfmr2.nstates)])
     lin = np.array([sla.expm(Acl * t) @ z0 for t in res.time])
     np.testing.assert_allclose(res.alpha[0], lin[:, 0], rtol=0, atol=1e-4 * x0[0])
@@ -92,7 +92,7 @@ def test_constant_disturbance_steady_state(ncfmr2, nominal):
     # small torque: nonlinear steady state = linear prediction -A_cl^-1 B_d tau
     tau = 0.01
     plant = derive.linear_plant(nominal)
-    Acl = closed_loop_matrix(plant.ss, ncfmr2)
+    Acl = closed_loop_system(plant.ss, ncfmr2).A
     Bd = np.concatenate([np.asarray(plant.ss_disturbance.B)[:, 1], np.zeros(ncfmr2.nstates)])
     z_ss = -np.linalg.solve(Acl, Bd * tau)
     # slowest closed-loop mode about -0.016 1/s: 600 s is ~10 time constants

@@ -59,9 +59,9 @@ from threadpoolctl import threadpool_limits
 
 from derive.errors import InputError, SystemTypeError
 from derive.params import ParameterSet
+from derive.lti import as_siso
 from derive.tolerance import Tolerances, draw_samples
 
-from .closed_loop import check_siso
 from .engine import executor
 from .recoverable import DEG, linear_gate, recovered, tail_steps
 from .simulator import ClosedLoopSimulator, SensorNoise
@@ -358,7 +358,7 @@ def monte_carlo(controller, parameter_set, n, seed=0, sampled=False, Ts=0.01, ti
     -------
     MonteCarloStudy
     """
-    Ak, Bk, Ck, Dk = check_siso(controller, "controller")
+    Ak, Bk, Ck, Dk = as_siso(controller, "controller")
     check_monte_carlo(parameter_set, n, seed, sampled, Ts, tilt_deg, t_sim)
     tol = parameter_set.tolerance
     if compute_delay and tol.delay == (0.0, 0.0):

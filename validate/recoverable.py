@@ -72,9 +72,9 @@ import scipy.linalg as sla
 from derive.casadi_model import dynamics_function, rk4_hold_function
 from derive.errors import InputError, SystemTypeError
 from derive.linearize import linear_plant, matrices
+from derive.lti import as_siso, classify_poles, closed_loop_matrix
 from derive.params import ParameterSet, VehicleParameters, load_parameters
 
-from .closed_loop import check_siso, classify_spectrum, interconnection_matrix
 from .simulator import ClosedLoopSimulator, residualise_fast_modes
 
 __all__ = ["RecoverableTilt", "PhysicalLimit", "recoverable_tilt", "physical_limit", "RecoveryCase",
@@ -296,24 +296,24 @@ def linear_gate(controller, params, sampled=False, Ts=0.01, compute_delay=0.0, e
     import control as ct
     A, B, _ = matrices(params)   # derive's linear model without building a named StateSpace
     C = np.array([[1.0, 0.0, 0.0]])
-    Ak, Bk, Ck, Dk = check_siso(controller, "controller")
+    Ak, Bk, Ck, Dk = as_siso(controller, "controller")
     nk = Ak.shape[0]
     if sampled:
         gate, t_tail, acl, Ck, Dk = _sampled_gate(ct.ss(A, B, C, 0.0), controller, Ts, compute_delay,
                                                   discrete_controller)
         measure = float(np.max(np.abs(np.linalg.eigvals(acl[1]))))
     else:
-        sc = classify_spectrum(interconnection_matrix(A, B, C, Ak, Bk, Ck, Dk))
+        sc = classify_poles(closed_loop_matrix(A, B, C, np.zeros((1, 1)), Ak, Bk, Ck, Dk))
         gate = "stable" if sc.stable else ("marginal" if sc.marginal else "unstable")
-        slow = -sc.max_real_off_axis if math.isfinite(sc.max_real_off_axis) else 1.0
-        t_tail, measure = 10.0 / slow, sc.max_real
+        slow = -sc.abscissa_off_boundary if math.isfinite(sc.abscissa_off_boundary) else 1.0
+        t_tail, measure = 10.0 / slow, sc.abscissa
         if gate != "unstable":
             # The tail continues the simulated state, so it uses the integrated controller
             # (identical to ``controller`` unless fast stable modes were residualised).
             eff = residualise_fast_modes(controller)[0] if effective_controller is None else effective_controller
-            Ak, Bk, Ck, Dk = check_siso(eff, "controller")
+            Ak, Bk, Ck, Dk = as_siso(eff, "controller")
             nk = Ak.shape[0]
-            acl = interconnection_matrix(A, B, C, Ak, Bk, Ck, Dk)
+            acl = closed_loop_matrix(A, B, C, np.zeros((1, 1)), Ak, Bk, Ck, Dk)
     if gate == "unstable":
         return LinearGate(gate, float(measure), 0.0, None, np.asarray(Ck), float(Dk[0, 0]), nk)
     return LinearGate(gate, float(measure), float(t_tail), acl, np.asarray(Ck, float), float(Dk[0, 0]), nk)
@@ -351,7 +351,7 @@ def recoverable_tilt(controller, params=None, sampled=False, Ts=0.01, t_sim=30.0
     -------
     RecoverableTilt
     """
-    check_siso(controller, "controller")
+    as_siso(controller, "controller")
     params = _check_params(params)
     for name, v in (("t_sim", t_sim), ("settle_window", settle_window), ("upper_deg", upper_deg),
                     ("tol_deg", tol_deg)):
@@ -602,7 +602,7 @@ def recovery_cases(controller, params=None, sampled=False, t_sim=30.0, horizon=3
     parameter set within a process.  ``progress`` (callable taking a str) is
     told about each case.
     """
-    check_siso(controller, "controller")
+    as_siso(controller, "controller")
     if params is None:
         params = load_parameters()
     if not isinstance(params, ParameterSet):

@@ -19,8 +19,8 @@ stable fraction of the box (its binomial standard error is reported).
 Poles on the imaginary axis that are the same everywhere in the box (a
 structural hidden mode such as the printed R15's pole at s = 0) are counted
 separately: ``worst_max_real_pole_off_axis`` excludes poles with |Re| below
-the tolerance of :func:`validate.closed_loop.stability_tolerance`, and
-``marginal_fraction`` counts points that are stable apart from them.
+the tolerance of :func:`derive.lti.stability_tolerance`, and
+``marginal_fraction`` counts points that are marginal (:func:`derive.lti.classify_poles`).
 
 References
 ----------
@@ -43,7 +43,7 @@ from derive.errors import InputError, SystemTypeError
 from derive.linearize import linear_plant, matrices
 from derive.params import VehicleParameters, load_parameters
 
-from .closed_loop import check_siso, closed_loop_matrix, interconnection_matrix, stability_tolerance
+from derive.lti import as_siso, classify_poles, closed_loop_matrix, closed_loop_system, stability_tolerance
 
 __all__ = ["LoadBox", "BoxResult", "box_parameters", "box_max_real_pole", "robust_stability_box"]
 
@@ -81,26 +81,25 @@ def box_parameters(nominal, load_mass, h_b, validate=True):
 class _ClosedLoopSpectrum:
     """Fast ``A_cl`` spectra over many parameter sets for one controller.
 
-    :func:`validate.closed_loop.interconnection_matrix` on derive's lambdified
-    (A, B), without building ``control.StateSpace`` objects: the load-box
-    search evaluates it a few thousand times per controller.
+    :func:`derive.lti.closed_loop_matrix` on derive's lambdified (A, B),
+    without building ``control.StateSpace`` objects: the load-box search
+    evaluates it a few thousand times per controller.  Each call returns
+    (abscissa, abscissa off the axis, axis poles, tolerance, marginal) of
+    :func:`derive.lti.classify_poles`.
     """
 
     def __init__(self, controller):
-        self.Ak, self.Bk, self.Ck, self.Dk = check_siso(controller, "controller")
+        self.Ak, self.Bk, self.Ck, self.Dk = as_siso(controller, "controller")
         self.C = np.array([[1.0, 0.0, 0.0]])
+        self.D = np.zeros((1, 1))
 
     def matrix(self, params):
         A, B, _ = matrices(params)
-        return interconnection_matrix(A, B, self.C, self.Ak, self.Bk, self.Ck, self.Dk)
+        return closed_loop_matrix(A, B, self.C, self.D, self.Ak, self.Bk, self.Ck, self.Dk)
 
     def __call__(self, params):
-        A = self.matrix(params)
-        ev = np.linalg.eigvals(A)
-        tol = stability_tolerance(A)
-        on = np.abs(ev.real) <= tol
-        off = ev.real[~on]
-        return float(np.max(ev.real)), (float(np.max(off)) if off.size else -math.inf), int(on.sum()), tol
+        st = classify_poles(self.matrix(params))
+        return st.abscissa, st.abscissa_off_boundary, st.boundary_poles, st.tolerance, st.marginal
 
 
 def _max_real(controller, params):
@@ -188,7 +187,7 @@ def robust_stability_box(controller, nominal=None, box=None, samples=512, seed=0
     -------
     BoxResult
     """
-    check_siso(controller, "controller")
+    as_siso(controller, "controller")
     nominal = load_parameters().nominal if nominal is None else nominal
     if not isinstance(nominal, VehicleParameters):
         raise SystemTypeError(f"nominal: expected VehicleParameters but found {type(nominal).__name__}")
@@ -209,7 +208,7 @@ def robust_stability_box(controller, nominal=None, box=None, samples=512, seed=0
     vals = np.array([spectrum(box_parameters(nominal, *q, validate=False)) for q in pts])
     mr, mr_off, n_on, tol = vals[:, 0], vals[:, 1], vals[:, 2], vals[:, 3]
     stable = mr < -tol
-    marginal = (~stable) & (mr_off < 0) & (n_on > 0)
+    marginal = vals[:, 4] > 0
 
     def search(values, index):
         best_q = pts[int(np.argmax(values))]
@@ -238,7 +237,7 @@ def robust_stability_box(controller, nominal=None, box=None, samples=512, seed=0
     n = len(pts)
     frac = float(np.mean(stable))
     wp = box_parameters(nominal, *wq)
-    robust = bool(np.all(stable) and worst < -stability_tolerance(closed_loop_matrix(linear_plant(wp).ss, controller)))
+    robust = bool(np.all(stable) and worst < -stability_tolerance(closed_loop_system(linear_plant(wp).ss, controller).A))
     return BoxResult(worst, float(wq[0]), float(wq[1]), worst_off, float(wq_off[0]), float(wq_off[1]),
                      frac, float(math.sqrt(frac * (1 - frac) / n)), float(np.mean(stable | marginal)), robust,
                      n, int(seed), int(local_searches), box)

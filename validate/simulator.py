@@ -70,7 +70,7 @@ from derive.io import progress
 from derive.linearize import linear_plant
 from derive.params import DYNAMIC_PARAMETER_NAMES, VehicleParameters, load_parameters
 
-from .closed_loop import check_siso, closed_loop_matrix
+from derive.lti import as_siso, closed_loop_system
 
 __all__ = ["SensorNoise", "SimulationResult", "ClosedLoopSimulator", "simulate", "reference_trajectory",
            "closed_loop_rhs", "residualise_fast_modes"]
@@ -162,11 +162,6 @@ class SimulationResult:
         return self.alpha.shape[0]
 
 
-def _controller_matrices(controller):
-    Ak, Bk, Ck, Dk = check_siso(controller, "controller")
-    return Ak, Bk, Ck, Dk
-
-
 def sparse_realisation(controller, condmax=100.0):
     """``K_bd, T = sparse_realisation(controller)``: block-diagonal (modal Schur) form for fast simulation.
 
@@ -181,7 +176,7 @@ def sparse_realisation(controller, condmax=100.0):
     K_bd : control.StateSpace
     T : ndarray (n_k, n_k)
     """
-    Ak, Bk, Ck, Dk = _controller_matrices(controller)
+    Ak, Bk, Ck, Dk = as_siso(controller, "controller")
     if Ak.shape[0] == 0:
         return controller, np.zeros((0, 0))
     a, t, _ = ct.bdschur(Ak, condmax=condmax)
@@ -203,7 +198,7 @@ def residualise_fast_modes(controller, omega_max=None):
     slow modes are never touched.
     """
     omega_max = FAST_MODE_LIMIT if omega_max is None else float(omega_max)
-    Ak, Bk, Ck, Dk = _controller_matrices(controller)
+    Ak, Bk, Ck, Dk = as_siso(controller, "controller")
     if Ak.shape[0] == 0:
         return controller, (), 0.0
     lam = np.linalg.eigvals(Ak)
@@ -241,7 +236,7 @@ def closed_loop_rhs(controller):
     delta_dot, x_k], measurement noise n (rad) on alpha.  Also returns
     nothing else; U is ``sat(C_k x_k - D_k (alpha + n))``.
     """
-    Ak, Bk, Ck, Dk = _controller_matrices(controller)
+    Ak, Bk, Ck, Dk = as_siso(controller, "controller")
     nk = Ak.shape[0]
     f = disturbed_dynamics_function()
     z = ca.SX.sym("z", 3 + nk)
@@ -315,10 +310,10 @@ class ClosedLoopSimulator:
 
     def __init__(self, controller, sampled=False, Ts=0.01, step=None, jit=True, compute_delay=0.0,
                  delay_per_trajectory=False):
-        _controller_matrices(controller)
+        as_siso(controller, "controller")
         self.full_controller = controller
         controller, self.residualised_poles, self.residualisation_error = residualise_fast_modes(controller)
-        Ak, Bk, Ck, Dk = _controller_matrices(controller)
+        Ak, Bk, Ck, Dk = as_siso(controller, "controller")
         if not (isinstance(Ts, (int, float)) and math.isfinite(Ts) and Ts > 0):
             raise InputError(f"Ts: expected a positive sampling period in s but found {Ts!r}")
         self.controller = self.full_controller
@@ -345,7 +340,7 @@ class ClosedLoopSimulator:
         if self.sampled:
             rho = np.max(np.abs(np.linalg.eigvals(linear_plant(nominal).ss.A)))
         else:
-            ev = [np.linalg.eigvals(closed_loop_matrix(linear_plant(nominal).ss, controller))]
+            ev = [np.linalg.eigvals(closed_loop_system(linear_plant(nominal).ss, controller).A)]
             if self.nk:
                 ev.append(np.linalg.eigvals(Ak))
             rho = float(np.max(np.abs(np.concatenate(ev))))
@@ -378,7 +373,7 @@ class ClosedLoopSimulator:
         umax = ca.SX.sym("umax")
         tau = ca.SX.sym("tau_d")
         n = ca.SX.sym("n")
-        Ak, Bk, Ck, Dk = _controller_matrices(self._K)
+        Ak, Bk, Ck, Dk = as_siso(self._K, "controller")
         if self.sampled:
             if nk:
                 d = ct.sample_system(self._K, self.Ts, method="tustin")

@@ -40,12 +40,12 @@ import control as ct
 import numpy as np
 import scipy.linalg
 
-from derive.errors import InputError, SystemTypeError
+from derive.errors import InputError
+from derive.lti import as_siso, evalfr
 
 __all__ = ["STRUCTURES", "Structure", "make_structure", "controller_ss", "theta_from_ss",
            "DesignPlant", "PlantSet", "design_plant_set", "load_box_plants",
-           "closed_loop_matrix", "spectral_abscissa", "eval_weight", "FrequencyData",
-           "frequency_data", "grid_objective", "responses", "plant_response", "LOAD_BOX"]
+           "eval_weight", "FrequencyData", "frequency_data", "grid_objective", "responses", "LOAD_BOX"]
 
 STRUCTURES = ("tf", "pd")
 
@@ -128,7 +128,7 @@ def theta_from_ss(K, struct, w0):
     Used only to start a search from a given controller (e.g. a lower-order
     result); raises :class:`InputError` when K's order does not match.
     """
-    K = _as_ss(K, "K")
+    as_siso(K, "K")
     if K.nstates != struct.order:
         raise InputError(f"seed controller: expected {struct.order} states but found {K.nstates}")
     # scaled system: A/w0, B/w0
@@ -146,17 +146,6 @@ def theta_from_ss(K, struct, w0):
                              f"degree {struct.num_degree} but the seed's is higher")
         x = x[: struct.num_degree + 1]
     return np.concatenate([y[:-1], x])
-
-
-def _as_ss(G, what):
-    if isinstance(G, ct.TransferFunction):
-        G = ct.ss(G)
-    if not isinstance(G, ct.StateSpace):
-        raise SystemTypeError(f"{what}: expected a control.StateSpace but found {type(G).__name__}")
-    if G.ninputs != 1 or G.noutputs != 1:
-        raise SystemTypeError(f"{what}: expected a SISO system (1, 1) but found "
-                              f"({G.noutputs}, {G.ninputs})")
-    return G
 
 
 @dataclass(frozen=True)
@@ -221,59 +210,21 @@ def design_plant_set(parameter_set, load_box="stability", n_box=3):
     return PlantSet(tuple(plants))
 
 
-def closed_loop_matrix(G, K):
-    """A_cl = closed_loop_matrix(G, K): state matrix of the loop U = K (r - alpha).
-
-    States [plant, controller]; with D_G = 0 this is
-    [[A - B D_k C, B C_k], [-B_k C, A_k]] (ARCHITECTURE.md); a plant
-    feedthrough is handled through the algebraic loop 1 + D_k D_G.
-    """
-    A, B, C, D = (np.asarray(M, float) for M in (G.A, G.B, G.C, G.D))
-    Ak, Bk, Ck, Dk = (np.asarray(M, float) for M in (K.A, K.B, K.C, K.D))
-    den = 1.0 + float(Dk[0, 0] * D[0, 0])
-    if abs(den) < 1e-12:
-        raise InputError("closed loop: 1 + D_k D_G = 0, the loop is not well posed")
-    r = 1.0 / den
-    # u = r (C_k x_k - D_k C x) ; y = C x + D u
-    Ux = -r * Dk @ C
-    Uk = r * Ck
-    Yx = C + D @ Ux
-    Yk = D @ Uk
-    top = np.hstack([A + B @ Ux, B @ Uk])
-    bot = np.hstack([-Bk @ Yx, Ak - Bk @ Yk])
-    return np.vstack([top, bot])
-
-
-def spectral_abscissa(G, K):
-    """a = spectral_abscissa(G, K): largest real part of the closed-loop eigenvalues of (G, K)."""
-    return float(np.max(np.linalg.eigvals(closed_loop_matrix(G, K)).real))
-
-
 def eval_weight(W, s):
     """v = eval_weight(W, s): response of a weight (SISO system, number, or None -> 0) at points s.
 
-    Evaluated from the eigen-decomposition of A (the weights and plants here
-    have at most 3 distinct, well separated poles).
+    Systems are evaluated by :func:`derive.lti.evalfr` with the eigen-decomposition
+    method (the weights and plants here have at most 3 distinct, well separated poles).
     """
     s = np.asarray(s, complex)
     if W is None:
         return np.zeros_like(s)
     if isinstance(W, (int, float, np.floating, np.integer)):
         return np.full_like(s, float(W))
-    W = _as_ss(W, "weight")
+    as_siso(W, "weight")
     if W.nstates == 0:
         return np.full_like(s, float(np.asarray(W.D)[0, 0]))
-    A, B, C, D = W.A, W.B, W.C, W.D
-    ev, V = np.linalg.eig(A)
-    Vi = np.linalg.solve(V, B)
-    cv = (C @ V).ravel()
-    bi = Vi.ravel()
-    return float(D[0, 0]) + (cv * bi) @ (1.0 / (s[None, :] - ev[:, None]))
-
-
-def plant_response(G, s):
-    """v = plant_response(G, s): G at points s via the eigen-decomposition (3 states here)."""
-    return eval_weight(G, s)
+    return evalfr(W, s, method="eig")
 
 
 @dataclass(frozen=True)
@@ -293,7 +244,7 @@ def frequency_data(plants, weights, w, w0):
     """fd = frequency_data(plants, weights, w, w0): responses on the grid w."""
     w = np.unique(np.asarray(w, float))
     s = 1j * w
-    G = np.array([plant_response(p.ss, s) for p in plants.plants])
+    G = np.array([evalfr(p.ss, s, method="eig") for p in plants.plants])
     return FrequencyData(w=w, zhat=s / w0, G=G,
                          WS=eval_weight(weights.W_S, s), WKS=eval_weight(weights.W_KS, s),
                          WT=eval_weight(weights.W_T, s),

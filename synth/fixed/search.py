@@ -58,10 +58,10 @@ import control as ct
 import numpy as np
 
 from derive.errors import InfeasibleError, InputError, SystemTypeError
-
-from synth.fixed.certify import (certify_plant, controller_poles_report, hinf_norm,
-                            minimal_effort_bound, weighted_closed_loop)
-from synth.fixed.core import (controller_ss, spectral_abscissa, design_plant_set, frequency_data, grid_objective,
+from derive.lti import classify_poles, closed_loop_poles, closed_loop_system, hinf_norm, is_stable
+from synth.analysis import minimal_effort_bound
+from synth.fixed.certify import certify_plant, controller_poles_report, weighted_closed_loop
+from synth.fixed.core import (controller_ss, design_plant_set, frequency_data, grid_objective,
                          load_box_plants, make_structure, theta_from_ss)
 from synth.fixed.seeds import closed_loop_abscissas, reduced_optimum_seeds, stabilising_seeds
 
@@ -175,11 +175,11 @@ def certify_fixed(K, parameter_set, weights, plants=None, box_grid=(11, 12), wit
     certs = [certify_plant(p.name, p.ss, K, weights, role=p.role,
                            with_margins=with_margins and p.role == "objective")
              for p in plants.plants]
-    from synth.fixed.core import closed_loop_matrix
-    worst = -np.inf
+    worst, stable = -np.inf, True
     for _, G in load_box_plants(parameter_set, *box_grid):
-        worst = max(worst, float(np.max(np.linalg.eigvals(closed_loop_matrix(G, K)).real)))
-    return certs, (bool(worst < 0), worst)
+        st = classify_poles(closed_loop_system(G, K).A)
+        worst, stable = max(worst, st.abscissa), stable and st.stable
+    return certs, (stable, worst)
 
 
 def _w0(parameter_set):
@@ -297,7 +297,7 @@ def fixed_structure_search(parameter_set, order=2, structure="tf", weights=None,
             history += h
         grid_k, exact = _refine_grid(grid_k, th, struct, w0, plants, weights)
         Kk = controller_ss(th, struct, w0)
-        if max(spectral_abscissa(p.ss, Kk) for p in plants.plants) >= 0:
+        if not all(is_stable(closed_loop_system(p.ss, Kk).A) for p in plants.plants):
             exact = np.inf
         return th, grid_k, exact
 
@@ -407,13 +407,11 @@ def result_to_json(res, parameter_set=None, case="nominal"):
     from derive import linear_plant, load_parameters
     from derive.controllers import controller_to_dict
     from synth.analysis import parity_interlacing, performance_limits
-    from synth.fixed.core import closed_loop_matrix
-
     ps = parameter_set if parameter_set is not None else load_parameters()
     c = ps.case(case)
     G = linear_plant(c.parameters, c.name).ss
     cert = certify_plant(c.name, G, res.controller, res.weights, with_margins=False)
-    poles = np.linalg.eigvals(closed_loop_matrix(G, res.controller))
+    poles = closed_loop_poles(G, res.controller)
     lim = performance_limits(G)
     pip = parity_interlacing(G)
     meta = {"method": "fixed", "structure": res.structure, "approach": res.approach,

@@ -30,6 +30,7 @@ import numpy as np
 import scipy.optimize
 
 from derive.errors import InfeasibleError
+from derive.lti import closed_loop_matrix, evalfr
 
 from synth.fixed.core import _poly_eval, controller_ss
 from synth.fixed.certify import controller_poles_report
@@ -44,10 +45,8 @@ def plant_polynomials(G, w0):
     den = np.real(np.poly(np.linalg.eigvals(A)))[::-1]
     n = den.size - 1
     zs = 1.3 * np.exp(1j * np.linspace(0.2, 2.9, n + 1))
-    from synth.fixed.core import eval_weight
-    import control as ct
-    Gs = ct.ss(A, np.asarray(G.B) / w0, G.C, G.D)
-    vals = eval_weight(Gs, zs) * _poly_eval(den, zs)
+    vals = evalfr((A, np.asarray(G.B, float) / w0, np.asarray(G.C, float), np.asarray(G.D, float)), zs,
+                  method="eig") * _poly_eval(den, zs)
     num = np.real(np.linalg.solve(np.vander(zs, n + 1, increasing=True), vals))
     return num, den
 
@@ -106,13 +105,8 @@ def closed_loop_abscissas(theta, struct, w0, plants):
     Bk = r[::-1].reshape(n, 1)
     Ck = np.zeros((1, n))
     Ck[0, 0] = 1.0
-    As, Bs = A / w0, B / w0                          # scaled plant: eigenvalues / w0
-    P, ng = A.shape[0], A.shape[1]
-    M = np.zeros((P, ng + n, ng + n))
-    M[:, :ng, :ng] = As - d * Bs @ C
-    M[:, :ng, ng:] = Bs @ Ck
-    M[:, ng:, :ng] = -Bk @ C
-    M[:, ng:, ng:] = Ak
+    # scaled plants (eigenvalues / w0), all at once: derive.lti.closed_loop_matrix broadcasts
+    M = closed_loop_matrix(A / w0, B / w0, C, np.zeros((1, 1)), Ak, Bk, Ck, np.array([[d]]))
     return np.max(np.linalg.eigvals(M).real, axis=1)
 
 

@@ -28,7 +28,6 @@ from __future__ import annotations
 import importlib
 import sys
 
-import control as ct
 import numpy as np
 
 from derive.controllers import controller_to_dict, save_controller
@@ -39,7 +38,8 @@ from derive.params import load_parameters
 
 from synth.analysis import parity_interlacing, performance_limits
 from synth.api import METHODS, synthesize
-from synth.weights import default_weights, hinf_norm
+from derive.lti import closed_loop_system, hinf_norm
+from synth.weights import default_weights
 
 __all__ = ["register", "register_method", "synth_report", "METHOD_PROVIDERS"]
 
@@ -99,9 +99,9 @@ def register(subparsers):
 
 
 def _norms(G, K):
-    one = ct.ss([], [], [], [[1.0]])
-    return {"S": hinf_norm(ct.feedback(one, G * K)), "KS": hinf_norm(ct.feedback(K, G)),
-            "T": hinf_norm(ct.feedback(G * K, one))}
+    cl = closed_loop_system(G, K)
+    T, S, KS = (hinf_norm(cl[i, 0])[0] for i in range(3))
+    return {"S": S, "KS": KS, "T": T}
 
 
 def synth_report(res, G, case_name):

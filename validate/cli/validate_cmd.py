@@ -50,7 +50,8 @@ from derive.io import dumps_json, progress
 from derive.linearize import linear_plant
 from derive.params import load_parameters
 
-from validate.closed_loop import ClosedLoopAnalysis, analyze_closed_loop, check_siso
+from derive.lti import as_siso
+from validate.closed_loop import ClosedLoopAnalysis, analyze_closed_loop
 from validate.recoverable import RecoveryCase, recovery_cases
 from validate.robustness import BoxResult, robust_stability_box
 
@@ -129,7 +130,7 @@ def validate_controller(controller, parameter_set=None, name="controller", sourc
     """
     from synth.analysis import performance_limits
 
-    check_siso(controller, "controller")
+    as_siso(controller, "controller")
     ps = load_parameters() if parameter_set is None else parameter_set
     say = report_progress or (lambda msg: None)
     say(f"validate {name}: linear analysis on {len(ps.cases)} load cases")

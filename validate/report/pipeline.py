@@ -27,6 +27,7 @@ import numpy as np
 
 from validate.cli.derive_cmd import derive_report
 from derive.controllers import paper_controller
+from derive.lti import hinf_norm
 from derive.io import progress as _stderr
 from derive.linearize import linear_plant
 from derive.paper import PRINTED_PLANTS
@@ -35,7 +36,7 @@ from reduce.paper_tables import compare_with_paper as compare_tables
 from synth.analysis import parity_interlacing, performance_limits
 from synth.api import synthesize
 from synth.fixed import fixed_structure_search, plant_optima
-from synth.weights import default_weights, hinf_norm, weighted_objective
+from synth.weights import default_weights, weighted_objective
 
 from validate.closed_loop import analyze_closed_loop
 from validate.cli.validate_cmd import validate_controller
@@ -177,7 +178,7 @@ def assess(controller, parameter_set, weights, progress=None):
     K = controller.ss
     validation = validate_controller(K, parameter_set, name=controller.key, source=controller.note,
                                      report_progress=progress)
-    gammas = tuple((c.name, hinf_norm(weighted_objective(linear_plant(c.parameters, c.name).ss, K, weights)))
+    gammas = tuple((c.name, hinf_norm(weighted_objective(linear_plant(c.parameters, c.name).ss, K, weights))[0])
                    for c in parameter_set.cases)
     printed = tuple(analyze_closed_loop(p.ss, K, p.case) for p in PRINTED_PLANTS)
     return ControllerVerdict(controller, validation, printed, gammas, _count_real_rhp(K),

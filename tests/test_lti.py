@@ -1,0 +1,424 @@
+"""Tests of derive.lti, the base layer of the linear analysis, against its theory.
+
+Every result is re-checked with code derive.lti does not use: python-control's
+interconnections (feedback, series, c2d), its frequency responses, SLICOT
+AB13DD (control.linfnorm) at a loose tolerance, dense frequency grids,
+control.stability_margins and control.disk_margins, and textbook Hamiltonian
+tests.  Random systems are drawn from numpy generators seeded by hypothesis.
+"""
+
+from __future__ import annotations
+
+import math
+
+import control as ct
+import numpy as np
+import pytest
+from hypothesis import assume, example, given, settings, strategies as st
+
+from derive.controllers import zpk_to_ss
+from derive.errors import InputError, SystemTypeError
+from derive.lti import (as_siso, classify_poles, closed_loop_matrix, closed_loop_poles, closed_loop_system,
+                        disk_gain_margin, disk_margin, disk_phase_margin_deg, evalfr, freqresp, hinf_norm,
+                        is_stable, loop_margins, sigma_max, ss_zpk, stability_tolerance)
+from tests.test_validate_closed_loop import hamiltonian_has_axis_eigs, observer_controller
+
+
+def random_ss(rng, n, p=1, m=1, stable=None, shift=(0.01, 2.0), dt=0):
+    """A random (p x m) state space of order n; ``stable`` True/False moves A's spectrum, None leaves it."""
+    A = rng.normal(size=(n, n)) * 2
+    if stable is True:
+        A = A - (np.max(np.linalg.eigvals(A).real) + rng.uniform(*shift)) * np.eye(n)
+    elif stable is False:
+        A = A - (np.max(np.linalg.eigvals(A).real) - rng.uniform(*shift)) * np.eye(n)
+    return ct.ss(A, rng.normal(size=(n, m)), rng.normal(size=(p, n)), rng.normal(size=(p, m)), dt)
+
+
+def dense_gain(sys, w):
+    fr = sys.frequency_response(w).complex.reshape(sys.noutputs, sys.ninputs, -1)
+    return np.array([np.linalg.norm(fr[:, :, k], 2) for k in range(fr.shape[2])])
+
+
+# --------------------------------------------------------------------------- siso
+
+def test_as_siso_returns_float_matrices_and_names_every_fault():
+    A, B, C, D = as_siso(ct.ss([[-1.0]], [[2.0]], [[3.0]], [[0.5]]))
+    assert A.shape == (1, 1) and B.shape == (1, 1) and C.shape == (1, 1) and D[0, 0] == 0.5
+    with pytest.raises(SystemTypeError, match=r"plant: expected a control.StateSpace but found TransferFunction "
+                                              r"\(convert once with derive.controllers.tf_to_ss"):
+        as_siso(ct.tf([1], [1, 1]), "plant")
+    with pytest.raises(SystemTypeError, match="K: expected a control.StateSpace but found list"):
+        as_siso([1.0], "K")
+    with pytest.raises(SystemTypeError, match=r"expected a SISO system \(1 input, 1 output\) but found "
+                                              r"2 inputs and 1 outputs"):
+        as_siso(ct.ss(np.eye(2), np.eye(2), np.ones((1, 2)), np.zeros((1, 2))))
+    with pytest.raises(SystemTypeError, match="expected a continuous-time system but found dt = 0.01"):
+        as_siso(ct.ss([[0.5]], [[1]], [[1]], [[0]], 0.01))
+    with pytest.raises(SystemTypeError, match="expected a discrete-time system but found dt = 0"):
+        as_siso(ct.ss([[-1.0]], [[1]], [[1]], [[0]]), time="discrete")
+    as_siso(ct.ss([[0.5]], [[1]], [[1]], [[0]], 0.01), time="discrete")
+    with pytest.raises(InputError, match="expected finite matrices but found inf or nan entries in A, D"):
+        as_siso(ct.ss([[np.nan]], [[1.0]], [[1.0]], [[np.inf]]))
+    with pytest.raises(InputError, match="time: expected one of"):
+        as_siso(ct.ss([[-1.0]], [[1]], [[1]], [[0]]), time="sampled")
+
+
+# --------------------------------------------------------------------------- interconnection
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 100_000), st.integers(1, 4), st.integers(0, 3), st.booleans())
+def test_interconnection_poles_equal_control_feedback_poles(seed, n, nk, plant_feedthrough):
+    rng = np.random.default_rng(seed)
+    G = random_ss(rng, n)
+    if not plant_feedthrough:
+        G = ct.ss(G.A, G.B, G.C, 0)
+    K = random_ss(rng, nk) if nk else ct.ss([], [], [], rng.normal(size=(1, 1)))
+    assume(abs(1 + K.D[0, 0] * G.D[0, 0]) > 1e-3)
+    mine = np.sort_complex(closed_loop_poles(G, K))
+    ref = np.sort_complex(ct.feedback(ct.series(K, G), 1).poles())   # U = K (r - y), negative feedback
+    scale = 1 + np.max(np.abs(ref))
+    assert mine.size == n + nk
+    assert np.allclose(mine, ref, rtol=1e-7, atol=1e-7 * scale)
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 100_000))
+def test_closed_loop_system_is_T_S_KS(seed):
+    rng = np.random.default_rng(seed)
+    G, K = random_ss(rng, 3), random_ss(rng, 2)
+    cl = closed_loop_system(G, K)
+    assert cl.output_labels == ["alpha", "e", "U"] and cl.input_labels == ["r"]
+    s = 1j * np.logspace(-1, 2, 7) + 0.3
+    g, k = evalfr(G, s), evalfr(K, s)
+    S = 1.0 / (1.0 + g * k)
+    with np.errstate(all="ignore"):
+        ref = np.array([g * k * S, S, k * S])
+    got = np.array([evalfr(cl[i, 0], s) for i in range(3)])
+    assert np.allclose(got, ref, rtol=1e-8, atol=1e-10)
+
+
+def test_architecture_formula_and_batching():
+    rng = np.random.default_rng(7)
+    A, B, C = rng.normal(size=(5, 3, 3)), rng.normal(size=(5, 3, 1)), rng.normal(size=(5, 1, 3))
+    Ak, Bk, Ck, Dk = rng.normal(size=(2, 2)), rng.normal(size=(2, 1)), rng.normal(size=(1, 2)), rng.normal(size=(1, 1))
+    batch = closed_loop_matrix(A, B, C, np.zeros((1, 1)), Ak, Bk, Ck, Dk)
+    assert batch.shape == (5, 5, 5)
+    for i in range(5):
+        arch = np.block([[A[i] - B[i] @ Dk @ C[i], B[i] @ Ck], [-Bk @ C[i], Ak]])   # ARCHITECTURE.md
+        assert np.array_equal(batch[i], arch)
+        assert np.array_equal(batch[i], closed_loop_matrix(A[i], B[i], C[i], np.zeros((1, 1)), Ak, Bk, Ck, Dk))
+    # many controllers for one plant, a static gain
+    Dks = rng.normal(size=(4, 1, 1))
+    many = closed_loop_matrix(A[0], B[0], C[0], np.zeros((1, 1)), np.zeros((0, 0)), np.zeros((0, 1)),
+                              np.zeros((1, 0)), Dks)
+    assert many.shape == (4, 3, 3) and np.allclose(many[2], A[0] - Dks[2, 0, 0] * B[0] @ C[0])
+
+
+def test_ill_posed_loop_and_mixed_time_domains_are_rejected():
+    G = ct.ss([[-1.0]], [[1.0]], [[1.0]], [[2.0]])
+    with pytest.raises(InputError, match=r"I \+ D_k D is singular"):
+        closed_loop_system(G, ct.ss([], [], [], [[-0.5]]))
+    with pytest.raises(SystemTypeError, match=r"controller: expected the plant's time domain \(dt = 0\)"):
+        closed_loop_system(G, ct.ss([[0.5]], [[1.0]], [[1.0]], [[0.0]], 0.1))
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 100_000), st.floats(0.005, 0.2))
+def test_discrete_interconnection_equals_control_feedback_of_c2d(seed, Ts):
+    rng = np.random.default_rng(seed)
+    G = ct.c2d(ct.ss(random_ss(rng, 3).A, rng.normal(size=(3, 1)), rng.normal(size=(1, 3)), 0), Ts, "zoh")
+    K = ct.c2d(random_ss(rng, 2, stable=True), Ts, "tustin")
+    cl = closed_loop_system(G, K)
+    assert cl.dt == Ts
+    mine = np.sort_complex(np.linalg.eigvals(cl.A))
+    ref = np.sort_complex(ct.feedback(ct.series(K, G), 1).poles())
+    assert np.allclose(mine, ref, rtol=1e-7, atol=1e-9)
+
+
+# --------------------------------------------------------------------------- frequency response
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 100_000), st.integers(0, 6), st.integers(1, 3), st.integers(1, 2))
+def test_freqresp_equals_control_frequency_response(seed, n, p, m):
+    rng = np.random.default_rng(seed)
+    sys = random_ss(rng, n, p, m, stable=True) if n else ct.ss([], [], [], rng.normal(size=(p, m)))
+    w = np.logspace(-2, 2, 37)
+    ref = sys.frequency_response(w).complex.reshape(p, m, -1)
+    got = freqresp(sys, w)
+    if p == m == 1:
+        assert got.shape == (37,) and np.allclose(got, ref[0, 0], rtol=1e-9, atol=1e-12)
+    else:
+        assert got.shape == (37, p, m) and np.allclose(np.moveaxis(got, 0, -1), ref, rtol=1e-9, atol=1e-12)
+        assert np.allclose(sigma_max(sys, w), dense_gain(sys, w), rtol=1e-9)
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 100_000), st.floats(0.001, 0.5))
+def test_discrete_freqresp_equals_control_on_the_unit_circle(seed, Ts):
+    rng = np.random.default_rng(seed)
+    sys = ct.c2d(random_ss(rng, 3, stable=True), Ts, "zoh")
+    w = np.linspace(0.01, math.pi / Ts, 50)
+    assert np.allclose(freqresp(sys, w), sys.frequency_response(w).complex.ravel(), rtol=1e-9, atol=1e-12)
+
+
+def test_batched_and_eig_methods():
+    rng = np.random.default_rng(3)
+    systems = [random_ss(rng, 3, stable=True) for _ in range(4)]
+    A = np.array([s.A for s in systems])
+    B, C, D = (np.array([getattr(s, k) for s in systems]) for k in "BCD")
+    s = 1j * np.logspace(-1, 1, 9)
+    batch = evalfr((A, B, C, D), s)
+    assert batch.shape == (4, 9)
+    for i, sys in enumerate(systems):
+        assert np.array_equal(batch[i], evalfr(sys, s))       # the same LU solves, bit for bit
+        assert np.allclose(evalfr(sys, s, method="eig"), batch[i], rtol=1e-9)
+    with pytest.raises(InputError, match="method 'eig': expected a single SISO system"):
+        evalfr((A, B, C, D), s, method="eig")
+    with pytest.raises(InputError, match="method: expected one of"):
+        evalfr(systems[0], s, method="horner")
+    # a point on a pole gives nan, not an exception
+    pole = ct.ss([[0.0]], [[1.0]], [[1.0]], [[0.0]])
+    out = freqresp(pole, [0.0, 1.0])
+    assert np.isnan(out[0]) and out[1] == pytest.approx(-1j)
+
+
+# --------------------------------------------------------------------------- H-infinity norm
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 100_000), st.integers(1, 7), st.integers(1, 2), st.booleans())
+def test_hinf_norm_bounds_a_dense_grid_and_is_attained(seed, n, p, feedthrough):
+    rng = np.random.default_rng(seed)
+    sys = random_ss(rng, n, p, 1, stable=True)
+    if not feedthrough:
+        sys = ct.ss(sys.A, sys.B, sys.C, 0)
+    gamma, omega = hinf_norm(sys)
+    w = np.logspace(-3, 3, 4000)
+    assert dense_gain(sys, w).max() <= gamma * (1 + 1e-8)
+    at = np.linalg.norm(np.asarray(sys.D)) if math.isinf(omega) else dense_gain(sys, [omega])[0]
+    assert at == pytest.approx(gamma, rel=1e-9)                       # attained where it says
+    assert not hamiltonian_has_axis_eigs(sys, gamma * 1.01)
+    assert float(ct.linfnorm(sys, tol=1e-6)[0]) == pytest.approx(gamma, rel=1e-5)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(1, 6), st.integers(0, 10_000))
+def test_hinf_norm_is_an_upper_bound_of_the_frequency_response(n, seed):
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(n, n))
+    A -= (np.max(np.linalg.eigvals(A).real) + rng.uniform(0.01, 2.0)) * np.eye(n)   # stable
+    sys = ct.ss(A, rng.normal(size=(n, 1)), rng.normal(size=(1, n)), rng.normal(size=(1, 1)))
+    g, _ = hinf_norm(sys)
+    w = np.logspace(-3, 3, 2000)
+    resp = np.abs(sys.frequency_response(w).complex.ravel())
+    assert g >= np.max(resp) * (1 - 1e-9)
+    assert g == pytest.approx(float(ct.linfnorm(sys, tol=1e-6)[0]), rel=1e-5)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(1, 6))
+def test_hinf_norm_of_two_outputs_never_below_a_dense_grid(seed, n):
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(n, n)) * 3
+    A = A - (np.max(np.linalg.eigvals(A).real) + rng.uniform(0.01, 2.0)) * np.eye(n)  # stable
+    sys = ct.ss(A, rng.normal(size=(n, 1)), rng.normal(size=(2, n)), rng.normal(size=(2, 1)) * 0.1)
+    w = np.logspace(-4, 4, 6000)
+    fr = sys.frequency_response(w).complex[:, 0, :]
+    grid = np.max(np.sqrt(np.sum(np.abs(fr) ** 2, axis=0)))
+    assert hinf_norm(sys)[0] >= grid * (1 - 1e-9)
+
+
+def test_hinf_norm_where_ab13dd_at_tol_1e_10_fails():
+    # a random 6th-order sensitivity (numpy seed 403): control.linfnorm (SLICOT AB13DD) at tol=1e-10
+    # returns 1.0000000007; a dense grid and AB13DD at tol=1e-6 give 1.6119
+    rng = np.random.default_rng(403)
+    n = int(rng.integers(1, 5))
+    A = rng.normal(size=(n, n)) * 2
+    B = rng.normal(size=(n, 1))
+    C = rng.normal(size=(1, n))
+    plant = ct.ss(A, B, C, 0)
+    K = observer_controller(plant, -1 - np.arange(n) * 0.7, -4 - np.arange(n) * 0.9)
+    S = closed_loop_system(plant, K)[1, 0]
+    gamma, w_peak = hinf_norm(S)
+    w = np.linspace(0.9 * w_peak, 1.1 * w_peak, 4001)
+    grid = np.max(np.abs(S.frequency_response(w).complex.ravel()))
+    assert grid <= gamma * (1 + 1e-8) and gamma <= grid * (1 + 1e-6)
+    assert gamma == pytest.approx(1.6119, abs=1e-4)
+    assert float(ct.linfnorm(S, tol=1e-6)[0]) == pytest.approx(gamma, rel=1e-6)
+    # the same loop through python-control's feedback (another realisation)
+    S2 = ct.feedback(ct.ss([], [], [], [[1.0]]), plant * K)
+    assert hinf_norm(S2)[0] == pytest.approx(gamma, rel=1e-8)
+
+
+def test_hinf_norm_of_unstable_and_static_systems():
+    assert hinf_norm(ct.ss([[1.0]], [[1.0]], [[1.0]], [[0.0]])) == (math.inf, 0.0)
+    assert hinf_norm(ct.ss([[0.0]], [[1.0]], [[1.0]], [[0.0]])) == (math.inf, 0.0)   # a pole at 0
+    assert hinf_norm(ct.ss([], [], [], [[-3.0]])) == (3.0, math.inf)
+    assert hinf_norm(ct.ss([[-1.0]], [[0.0]], [[1.0]], [[0.0]])) == (0.0, 0.0)
+    with pytest.raises(SystemTypeError, match="expected a control.StateSpace but found TransferFunction"):
+        hinf_norm(ct.tf([1], [1, 1]))
+    with pytest.raises(InputError, match="rtol: expected a number in"):
+        hinf_norm(ct.ss([[-1.0]], [[1.0]], [[1.0]], [[0.0]]), rtol=0)
+
+
+def test_hinf_norm_of_a_sharp_resonance():
+    # a lightly damped mode: |G| peaks at 1/(2 zeta) = 5000 near w = 30 rad/s, far above the pole-grid
+    # points 0.99 w_n and 1.01 w_n; the inclusive imaginary-axis test must still find it
+    wn, zeta = 30.0, 1e-4
+    sys = ct.ss([[0.0, 1.0], [-wn * wn, -2 * zeta * wn]], [[0.0], [wn * wn]], [[1.0, 0.0]], [[0.0]])
+    gamma, omega = hinf_norm(sys)
+    exact = 1.0 / (2 * zeta * math.sqrt(1 - zeta * zeta))
+    assert gamma == pytest.approx(exact, rel=1e-8)
+    assert omega == pytest.approx(wn * math.sqrt(1 - 2 * zeta * zeta), rel=1e-6)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 100_000), st.integers(1, 5), st.floats(0.001, 0.5))
+def test_discrete_hinf_norm_bounds_the_unit_circle(seed, n, Ts):
+    rng = np.random.default_rng(seed)
+    sysd = ct.c2d(random_ss(rng, n, stable=True), Ts, "zoh")
+    gamma, omega = hinf_norm(sysd)
+    w = np.linspace(0.0, math.pi / Ts, 20001)
+    grid = np.abs(sysd.frequency_response(w).complex.ravel())
+    assert grid.max() <= gamma * (1 + 1e-8)
+    assert 0.0 <= omega <= math.pi / Ts * (1 + 1e-12)
+    assert abs(freqresp(sysd, [omega])[0]) == pytest.approx(gamma, rel=1e-8)
+    assert float(ct.linfnorm(sysd, tol=1e-6)[0]) == pytest.approx(gamma, rel=1e-5)
+
+
+def test_discrete_hinf_norm_of_unstable_systems_is_infinite():
+    assert hinf_norm(ct.ss([[1.0]], [[1.0]], [[1.0]], [[0.0]], 0.1)) == (math.inf, 0.0)
+    assert hinf_norm(ct.ss([[-1.5]], [[1.0]], [[1.0]], [[0.0]], True)) == (math.inf, 0.0)
+
+
+# --------------------------------------------------------------------------- margins
+
+def _stable_loop(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 4))
+    G = ct.ss(rng.normal(size=(n, n)) * 2, rng.normal(size=(n, 1)), rng.normal(size=(1, n)), 0)
+    assume(np.linalg.matrix_rank(ct.ctrb(G.A, G.B)) == n and np.linalg.matrix_rank(ct.obsv(G.A, G.C)) == n)
+    try:
+        K = observer_controller(G, -1 - np.arange(n) * 0.7, -4 - np.arange(n) * 0.9)
+    except Exception:  # noqa: BLE001 - placement failure on an ill-conditioned draw
+        assume(False)
+    assume(is_stable(closed_loop_system(G, K).A))
+    return G, K
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 100_000))
+@example(1165)
+def test_gain_margins_are_the_destabilising_factors(seed):
+    G, K = _stable_loop(seed)
+    dc = freqresp(ct.series(K, G), [0.0])[0]
+    assume(not (np.isfinite(dc) and dc.real < 0))    # no real pole crossing at s = 0 (module docstring)
+    m = loop_margins(G, K)
+    for k, inside in ((m.gain_margin_low, True), (m.gain_margin_high, False)):
+        if 0 < k < math.inf:
+            assume(abs(math.log(k)) > 0.01)          # a margin within 1 % of 1 is ill-conditioned
+            # just inside the range the loop is stable, just outside it is not
+            assert is_stable(closed_loop_system(G, K * (k * (1.001 if inside else 0.999))).A)
+            assert not is_stable(closed_loop_system(G, K * (k * (0.999 if inside else 1.001))).A)
+
+
+def test_margins_agree_with_control_stability_margins():
+    import derive
+    G = derive.linear_plant(derive.load_parameters().nominal, "nominal").ss
+    K = observer_controller(G, [-8, -9, -3], [-20, -21, -22])
+    m = loop_margins(G, K)
+    gm, pm, *_ = ct.stability_margins(ct.series(K, G))
+    assert 20 * math.log10(gm) == pytest.approx(m.gain_margin_db, abs=1e-5)
+    assert pm == pytest.approx(m.phase_margin_deg, abs=1e-5)
+    assert 0 < m.gain_margin_low < 1 < m.gain_margin_high
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 100_000), st.sampled_from([0.0, 0.5, -0.5]))
+def test_disk_margin_against_control_disk_margins(seed, skew):
+    G, K = _stable_loop(seed)
+    alpha = disk_margin(G, K, skew)
+    L = ct.series(K, G)
+    w = np.logspace(-3, 4, 20000)
+    dm, dgm, dpm = ct.disk_margins(L, w, skew=skew)
+    # python-control evaluates on the grid: its minimum over the grid cannot be below the exact value
+    assert dm >= alpha * (1 - 1e-9)
+    assert dm == pytest.approx(alpha, rel=1e-3)
+    lo, hi = disk_gain_margin(alpha, skew)
+    assert lo < 1 < hi
+    if math.isfinite(hi) and math.isfinite(dgm):
+        assert 20 * math.log10(min(1 / lo, hi)) == pytest.approx(dgm, rel=2e-3, abs=1e-6)
+    if math.isfinite(dpm):
+        assert disk_phase_margin_deg(alpha, skew) == pytest.approx(dpm, rel=2e-3, abs=1e-6)
+
+
+def test_disk_margin_of_an_unstable_loop_is_zero():
+    G = ct.ss([[1.0]], [[1.0]], [[1.0]], [[0.0]])
+    assert disk_margin(G, ct.ss([], [], [], [[0.5]])) == 0.0
+    assert disk_margin(G, ct.ss([], [], [], [[3.0]])) > 0.0
+    assert disk_phase_margin_deg(2 * math.tan(math.radians(30))) == pytest.approx(60.0)
+
+
+# --------------------------------------------------------------------------- zpk
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 100_000), st.integers(0, 6))
+def test_zpk_round_trip(seed, n):
+    rng = np.random.default_rng(seed)
+    sys = random_ss(rng, n) if n else ct.ss([], [], [], rng.normal(size=(1, 1)))
+    z, p, k = ss_zpk(sys)
+    assert np.allclose(np.sort_complex(p), np.sort_complex(np.linalg.eigvals(sys.A)) if n else p)
+    back = zpk_to_ss(z, p, k)
+    s = 1j * np.logspace(-1, 1, 11) + 0.37
+    ref = evalfr(sys, s)
+    assert np.allclose(evalfr(back, s), ref, rtol=1e-6, atol=1e-9 * (1 + np.max(np.abs(ref))))
+
+
+def test_zpk_minimal_drops_cancelling_pairs():
+    # (s + 1)/((s + 1)(s + 2)) realised with both modes
+    sys = ct.ss([[-1.0, 0.0], [0.0, -2.0]], [[1.0], [1.0]], [[0.0, 1.0]], [[0.0]])
+    z, p, k = ss_zpk(sys, minimal_tol=1e-9)
+    assert z.size == 0 and np.allclose(p, [-2.0]) and k == pytest.approx(1.0)
+    z, p, k = ss_zpk(sys)
+    assert p.size == 2
+
+
+# --------------------------------------------------------------------------- stability
+
+def test_stability_classification():
+    st_ = classify_poles(np.diag([-1.0, -2.0]))
+    assert st_.stable and not st_.marginal and st_.abscissa == -1.0 and st_.boundary_poles == 0
+    st_ = classify_poles(np.diag([0.0, -2.0]))          # a semisimple pole at s = 0
+    assert not st_.stable and st_.marginal and st_.boundary_poles == 1 and st_.abscissa_off_boundary == -2.0
+    st_ = classify_poles(np.array([[0.0, 1.0], [0.0, 0.0]]))   # a double integrator (Jordan block)
+    assert not st_.stable and not st_.marginal and st_.boundary_poles == 2
+    st_ = classify_poles(np.diag([1e-12, -1.0]))       # within the tolerance of the axis
+    assert not st_.stable and st_.marginal
+    st_ = classify_poles(np.diag([0.1, -1.0]))
+    assert not st_.stable and not st_.marginal
+    tol = stability_tolerance(np.diag([-1.0]))
+    assert tol == pytest.approx(1e-9)
+    assert not is_stable(np.diag([-0.5 * tol])) and is_stable(np.diag([-2 * tol]))
+    assert is_stable(np.zeros((0, 0)))
+
+
+def test_discrete_stability_classification():
+    assert is_stable(np.diag([0.5, -0.9]), dt=0.01)
+    st_ = classify_poles(np.diag([1.0, 0.5]), dt=0.01)     # a semisimple pole at z = 1
+    assert not st_.stable and st_.marginal and st_.abscissa == 1.0 and st_.abscissa_off_boundary == 0.5
+    st_ = classify_poles(np.array([[-1.0, 1.0], [0.0, -1.0]]), dt=True)   # a Jordan block at z = -1
+    assert not st_.stable and not st_.marginal
+    assert not is_stable(np.diag([1.2]), dt=0.1)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 100_000), st.integers(1, 6))
+def test_stability_agrees_with_the_spectrum_of_random_loops(seed, n):
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(n, n))
+    ev = np.linalg.eigvals(A)
+    assume(np.min(np.abs(ev.real)) > 1e-6)
+    assert is_stable(A) == bool(np.all(ev.real < 0))
+    Ad = A / (np.max(np.abs(ev)) * rng.uniform(0.5, 1.5))
+    evd = np.linalg.eigvals(Ad)
+    assume(np.min(np.abs(np.abs(evd) - 1)) > 1e-6)
+    assert is_stable(Ad, dt=0.01) == bool(np.all(np.abs(evd) < 1))
