@@ -31,6 +31,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from derive.controllers import _print_unit, paper_controller, paper_controller_record, tf_to_ss
+from derive.lti import freqresp
 from .api import reduce
 
 __all__ = ["PAPER_ROWS", "GRID", "SAMPLES", "PaperComparison", "compare_with_paper",
@@ -77,15 +78,6 @@ class PaperComparison:
         for k in ("ours_poles", "paper_poles", "ours_zeros", "paper_zeros"):
             d[k] = c(d[k])
         return d
-
-
-def _freq(sys, w=GRID):
-    A, B, C, D = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C, sys.D))
-    n = A.shape[0]
-    if n == 0:
-        return np.full(len(w), D[0, 0], dtype=complex)
-    # one eigen-decomposition-free solve per point (n <= 15)
-    return np.array([(C @ np.linalg.solve(1j * x * np.eye(n) - A, B))[0, 0] + D[0, 0] for x in w])
 
 
 def relative_distance(g_ours, g_ref):
@@ -137,8 +129,8 @@ def _ours():
     out = []
     for row, table, method, order in PAPER_ROWS:
         K, _ = reduce(R15, order, method=method)
-        out.append((row, table, method, order, K, _freq(K)))
-    printed = {row: _freq(paper_controller(row).ss) for row, *_ in PAPER_ROWS}
+        out.append((row, table, method, order, K, freqresp(K, GRID)))
+    printed = {row: freqresp(paper_controller(row).ss, GRID) for row, *_ in PAPER_ROWS}
     return tuple(out), printed
 
 
@@ -156,7 +148,7 @@ def _compare():
                 Kq, _ = reduce(Rp, order, method=method)
             except Exception:  # a perturbed copy may violate a method's assumption
                 continue
-            spread = max(spread, relative_distance(_freq(Kq), g))
+            spread = max(spread, relative_distance(freqresp(Kq, GRID), g))
         pol_o, pol_p = np.linalg.eigvals(K.A), np.linalg.eigvals(Kp.A)
         zer_o, zer_p = _zeros(K), _zeros(Kp)
         d = dists[row]

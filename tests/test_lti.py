@@ -14,7 +14,7 @@ import math
 import control as ct
 import numpy as np
 import pytest
-from hypothesis import assume, example, given, settings, strategies as st
+from hypothesis import HealthCheck, assume, example, given, settings, strategies as st
 
 from derive.controllers import zpk_to_ss
 from derive.errors import InputError, SystemTypeError
@@ -305,7 +305,7 @@ def _stable_loop(seed):
     return G, K
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
 @given(st.integers(0, 100_000))
 @example(1165)
 def test_gain_margins_are_the_destabilising_factors(seed):
@@ -332,7 +332,7 @@ def test_margins_agree_with_control_stability_margins():
     assert 0 < m.gain_margin_low < 1 < m.gain_margin_high
 
 
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
 @given(st.integers(0, 100_000), st.sampled_from([0.0, 0.5, -0.5]))
 def test_disk_margin_against_control_disk_margins(seed, skew):
     G, K = _stable_loop(seed)

@@ -7,7 +7,7 @@ import pytest
 
 from derive.controllers import load_controller
 from derive import load_parameters, linear_plant
-from synth.weights import closed_loop_poles
+from derive.lti import closed_loop_poles
 from validate.cli import main
 
 

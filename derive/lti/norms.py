@@ -4,8 +4,9 @@
 and a frequency omega where it is attained (``|G(j omega)| = gamma`` up to
 rounding).  The computation, in this order:
 
-1. stability: a pole with Re >= 0 (|z| >= 1 in discrete time) gives
-   (inf, 0.0), the norm of the unstable system being unbounded;
+1. stability: a system that is not stable by :func:`derive.lti.stability.is_stable`
+   (a pole with Re >= -tolerance, or |z| >= 1 - tolerance in discrete time, hidden
+   or not) gives (inf, 0.0): a pole within rounding of the axis is on it;
 2. diagonal balancing of A (``scipy.linalg.matrix_balance``);
 3. the two-step Hamiltonian algorithm (Boyd-Balakrishnan, Bruinsma-Steinbuch):
    from a lower bound gamma_lb (|D| and the gain at 0 and at the pole
@@ -57,6 +58,7 @@ import scipy.optimize as so
 
 from derive.errors import InputError, SystemTypeError
 from derive.lti.freqresp import evalfr, response_gain
+from derive.lti.stability import is_stable
 
 __all__ = ["hinf_norm", "bilinear_to_continuous"]
 
@@ -170,7 +172,7 @@ def _hinf_continuous(sys_c, A, B, C, D, rtol, scaled=False):
     d = _d_norm(D)
     if n == 0:
         return d, math.inf
-    if np.max(np.linalg.eigvals(A).real) >= 0:
+    if not scaled and not is_stable(A):
         return math.inf, 0.0
     _, (sc, _) = sla.matrix_balance(A, permute=False, separate=True)
     A, B, C = (A * sc[None, :]) / sc[:, None], B / sc[:, None], C * sc[None, :]   # T^-1 A T, T = diag(sc)
@@ -183,6 +185,8 @@ def _hinf_continuous(sys_c, A, B, C, D, rtol, scaled=False):
         g_lb, w_pk = d, math.inf
     if g_lb == 0.0:
         return 0.0, 0.0
+    if not math.isfinite(g_lb):
+        return math.inf, w_pk
     if not 1e-100 < g_lb < 1e100 and not scaled:   # gamma^2 would under- or overflow: scale G by 1/g_lb,
         nb, nc = float(np.linalg.norm(B)), float(np.linalg.norm(C))   # shared by B and C as evenly as their norms allow
         beta = math.sqrt(nb / nc) * math.sqrt(g_lb) if nb > 0 and nc > 0 else 1.0
@@ -215,8 +219,7 @@ def hinf_norm(sys, rtol=1e-9):
     Returns
     -------
     gamma : float
-        ``inf`` if the system is not stable (a pole with Re >= 0, or
-        |z| >= 1 in discrete time).
+        ``inf`` if the system is not stable (:func:`derive.lti.stability.is_stable`).
     omega : float
         Frequency in rad/s where sigma_max(G(j omega)) = gamma; ``inf`` when
         the supremum is the high-frequency limit ||D|| (the Nyquist frequency
@@ -232,7 +235,7 @@ def hinf_norm(sys, rtol=1e-9):
         raise InputError(f"rtol: expected a number in (0, 1) but found {rtol!r}")
     if sys.isctime():
         return _hinf_continuous(sys, A, B, C, D, rtol)
-    if A.shape[0] and np.max(np.abs(np.linalg.eigvals(A))) >= 1:
+    if not is_stable(A, sys.dt):
         return math.inf, 0.0
     dt = 1.0 if sys.dt is True else float(sys.dt)
     mats = bilinear_to_continuous(A, B, C, D) if A.shape[0] else (A, B, C, D)
