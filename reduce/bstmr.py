@@ -36,11 +36,11 @@ relative error method", Int. J. Adapt. Control Signal Process. 2 (1988).
 
 from __future__ import annotations
 
-import control as ct
 import numpy as np
 import scipy.linalg
 
 from derive.errors import AssumptionError, ReductionError
+from derive.lti import hinf_norm
 from ._common import unstable_poles
 from .balanced import ctrb_factor, psd_factor, sqrt_balanced_truncation
 from .balancmr import stable_part_reduction
@@ -79,7 +79,7 @@ def stochastic_gramians(gs, beta=0.0):
 
 
 def _peak(g):
-    return max(float(ct.linfnorm(g)[0]), abs(float(g.D[0, 0])), np.finfo(float).tiny)
+    return max(hinf_norm(g)[0], abs(float(g.D[0, 0])), np.finfo(float).tiny)
 
 
 def bstmr(sys, order, eps=None, beta=None):

@@ -48,7 +48,7 @@ import numpy as np
 import scipy.linalg
 
 from derive.errors import AssumptionError
-from derive.lti import as_siso
+from derive.lti import as_siso, closed_loop_matrix, hinf_norm, is_stable
 from ._common import check_order, unstable_poles
 from .balanced import ctrb_factor, obsv_factor, sqrt_balanced_truncation
 from .result import ReductionResult
@@ -131,11 +131,10 @@ def generalized_stability_margin(plant, controller):
     """``b = generalized_stability_margin(P, K)``: b(P, K) for u = K (r - y), y = P u.
 
     ``b = 1 / || [P; I] (I + K P)^-1 [K, I] ||_inf`` if the loop is internally
-    stable, else 0; a closed-loop pole with Re >= -eps
-    (:func:`reduce.stabsep.default_eps` of the closed-loop A) counts as
-    unstable (R15 with the nominal plant has one at 0: the plant's zero at 0
-    meets R15's double pole at 0, so b(P, R15) = 0).  H-infinity norm by
-    ``control.linfnorm`` (SLICOT AB13DD).
+    stable (:func:`derive.lti.is_stable` of the full interconnection,
+    :func:`derive.lti.closed_loop_matrix`), else 0 (R15 with the nominal plant
+    has a pole at 0: the plant's zero at 0 meets R15's double pole at 0, so
+    b(P, R15) = 0).  H-infinity norm by :func:`derive.lti.hinf_norm`.
     """
     P, K = plant, controller
     as_siso(P, "generalized_stability_margin")
@@ -157,11 +156,10 @@ def generalized_stability_margin(plant, controller):
     Yw = Dp @ Uw
     Ex = -Yx
     Ew = -Yw - np.hstack([np.zeros((1, 1)), np.eye(1)])
-    Acl = np.block([[Ap, np.zeros((n1, n2))], [np.zeros((n2, n1)), Ak]]) + \
-        np.vstack([Bp @ Ux, Bk @ Ex])
+    Acl = closed_loop_matrix(Ap, Bp, Cp, Dp, Ak, Bk, Ck, Dk)
     Bcl = np.vstack([Bp @ Uw, Bk @ Ew])
     Ccl = np.vstack([Yx, Ux])
     Dcl = np.vstack([Yw, Uw])
-    if np.max(np.linalg.eigvals(Acl).real) >= -default_eps(Acl):
+    if not is_stable(Acl):
         return 0.0
-    return 1.0 / float(ct.linfnorm(ct.ss(Acl, Bcl, Ccl, Dcl))[0])
+    return 1.0 / hinf_norm(ct.ss(Acl, Bcl, Ccl, Dcl))[0]
