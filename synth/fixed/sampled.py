@@ -1,0 +1,899 @@
+"""Fixed-structure design for the loop that runs: sampled at Ts, with computation delay, over the load box.
+
+The design model is the deployed loop, not the continuous one:
+
+    L_i(z) = G_i,zoh(z) z^-d K_d(z),
+
+with G_i,zoh the zero-order-hold plant of load case / box point i (the H-bridge
+holds the duty for one period), z^-d a computation delay of d = 0 or 1 whole
+samples (the new duty lands one sample later) and K_d the discretised
+controller (Tustin, optionally prewarped, or ZOH) of a continuous
+fixed-structure K(s) = x(s)/y(s) (:mod:`synth.fixed.core`).  The discrete
+interconnection U = K_d (r - alpha) gives S = 1/(1 + L), KS = K_d S,
+T = L S on the unit circle z = exp(j w Ts), 0 <= w <= pi/Ts.
+
+The objective is what a user reads: minimise the worst-case ||S||inf over
+the design plants (the five load cases and a grid of the load box; its
+inverse is the disk margin of skew +1) subject to
+
+* the effort budget ||KS||inf <= ks_max on the nominal plant (delay
+  included), and
+* strict stability |z| < 1 of every pole of every discrete interconnection
+  (plant, delay and controller states).
+
+Tustin's rule maps the unit circle onto the imaginary axis,
+K_d(exp(j w Ts)) = K(j c tan(w Ts / 2)) with c = 2/Ts (or w_p / tan(w_p Ts/2)
+when prewarped at w_p), so the controller's response and its gradient in
+the coefficients are exact and cheap on a frequency grid; the ZOH
+controller is sampled by :func:`scipy.signal.cont2discrete` at every
+evaluation (finite-difference gradients).  The program
+
+    minimise t  s.t.  t >= log|S_ik|, log|KS_nom,k| <= log ks_max,
+                      log rho_i <= -eps Ts      (rho_i: spectral radius of loop i)
+
+is solved by SLSQP on a grid that is refined at the exact peak frequencies
+(SLICOT AB13DD through :func:`control.linfnorm`) between rounds.
+
+Certification (:func:`certify_sampled`) does not trust the design grid: the
+controller is re-sampled with :func:`control.sample_system`, every load case
+and every point of a dense grid of the load box (15 x 15 by default) is
+closed in state space, its poles computed, |S|, |T| evaluated on a dense
+unit-circle grid; the worst points are re-evaluated with AB13DD and a bounded
+local search over the continuous box starts from them.  The worst case
+reported is the largest of all these values.
+
+References
+----------
+K. J. Astrom, B. Wittenmark, Computer-Controlled Systems, 3rd ed., 1997,
+sections 7.2 (ZOH sampling), 8.2 (Tustin, prewarping).
+P. Seiler, A. Packard, P. Gahinet, "An introduction to disk margins",
+IEEE Control Systems Magazine 40(5), 2020, 78-95 (skew-dependent disk margins).
+P. Apkarian, D. Noll, "Nonsmooth H-infinity synthesis", IEEE TAC 51 (2006) 71-86.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import control as ct
+import numpy as np
+import scipy.optimize
+import scipy.signal
+
+from derive.errors import InfeasibleError, InputError
+
+from synth.fixed.core import LOAD_BOX, _poly_eval, controller_ss, make_structure, theta_from_ss
+
+__all__ = ["METHODS", "SampledSpec", "sampled_spec", "discrete_plant", "discrete_controller",
+           "discrete_loop", "loop_spectral_radius", "discrete_hinf", "SampledContext",
+           "WorstCase", "SampledDesign", "certify_sampled", "sampled_design", "lower_bounds",
+           "LowerBounds", "box_point_parameters"]
+
+METHODS = ("tustin", "zoh")
+#: Strict stability: every discrete closed-loop pole has |z| <= exp(-STABILITY_RATE Ts)
+#: in the design (rad/s; a pole at s = -1e-3 1/s, time constant 1000 s, is the slowest allowed).
+STABILITY_RATE = 1e-3
+#: Default dense grid of the load box used for certification (load mass x h_b).
+CERTIFY_BOX_GRID = (15, 15)
+
+
+# --------------------------------------------------------------------------- specification
+
+@dataclass(frozen=True)
+class SampledSpec:
+    """The deployed loop: sampling time ``ts`` (s), ``delay`` (whole samples, 0 or 1),
+    controller discretisation ``method`` ('tustin' or 'zoh') and Tustin ``prewarp`` (rad/s or None)."""
+
+    ts: float
+    delay: int = 0
+    method: str = "tustin"
+    prewarp: float | None = None
+
+    @property
+    def nyquist(self):
+        return math.pi / self.ts
+
+    def describe(self):
+        how = self.method + ("" if self.prewarp is None else f" prewarped at {self.prewarp:g} rad/s")
+        return f"Ts = {self.ts:g} s, {how}, {self.delay} sample{'s' if self.delay != 1 else ''} of delay"
+
+    def to_dict(self):
+        return {"ts": self.ts, "delay": self.delay, "method": self.method, "prewarp": self.prewarp}
+
+
+def sampled_spec(ts, delay=0, method="tustin", prewarp=None):
+    """spec = sampled_spec(0.01, delay=1): check every field and build a :class:`SampledSpec`.
+
+    Every problem is collected and reported in one :class:`InputError`.
+    """
+    problems = []
+    try:
+        ts_v = float(ts)
+        if not math.isfinite(ts_v) or ts_v <= 0:
+            problems.append(f"sampling time Ts: expected a positive number of seconds but found {ts!r}")
+    except (TypeError, ValueError):
+        ts_v = None
+        problems.append(f"sampling time Ts: expected a positive number of seconds but found {ts!r}")
+    if isinstance(delay, bool) or not isinstance(delay, (int, np.integer)) or int(delay) not in (0, 1):
+        problems.append(f"delay: expected 0 or 1 whole samples of computation delay but found {delay!r}")
+    if method not in METHODS:
+        problems.append(f"discretization: expected one of {list(METHODS)} but found {method!r}")
+    pw = None
+    if prewarp is not None:
+        try:
+            pw = float(prewarp)
+        except (TypeError, ValueError):
+            problems.append(f"prewarp: expected a frequency in rad/s but found {prewarp!r}")
+        else:
+            if method != "tustin":
+                problems.append(f"prewarp: applies to the Tustin method only but the method is {method!r}")
+            if ts_v is not None and ts_v > 0 and math.isfinite(ts_v) and not (0 < pw < math.pi / ts_v):
+                problems.append(f"prewarp: expected a frequency in (0, pi/Ts) = (0, {math.pi / ts_v:.6g}) "
+                                f"rad/s but found {prewarp!r}")
+            elif not (math.isfinite(pw) and pw > 0):
+                problems.append(f"prewarp: expected a positive frequency in rad/s but found {prewarp!r}")
+    if problems:
+        raise InputError("; ".join(problems))
+    return SampledSpec(ts_v, int(delay), method, pw)
+
+
+# --------------------------------------------------------------------------- discrete systems
+
+def _delay_matrices(Ad, Bd, Cd, delay):
+    """(A, B, C) of G_d(z) z^-delay: the delayed input as extra state (u_prev)."""
+    if delay == 0:
+        return Ad, Bd, Cd
+    n = Ad.shape[0]
+    A = np.block([[Ad, Bd], [np.zeros((1, n)), np.zeros((1, 1))]])
+    B = np.vstack([np.zeros((n, 1)), np.ones((1, 1))])
+    C = np.hstack([Cd, np.zeros((Cd.shape[0], 1))])
+    return A, B, C
+
+
+def _plant_matrices(A, B, C, spec):
+    """Discrete (A, B, C) of the ZOH plant with the delay (scipy.signal.cont2discrete)."""
+    Ad, Bd, Cd, _, _ = scipy.signal.cont2discrete((A, B, C, np.zeros((C.shape[0], B.shape[1]))),
+                                                  spec.ts, method="zoh")
+    return _delay_matrices(Ad, Bd, Cd, spec.delay)
+
+
+def discrete_plant(G, spec):
+    """Gd = discrete_plant(G, spec): ZOH plant times z^-delay as a ``control.StateSpace`` (dt = Ts).
+
+    The ZOH step is :func:`control.sample_system`; the plant must be strictly
+    proper (the vehicle's is).
+    """
+    if np.any(np.asarray(G.D) != 0):
+        raise InputError(f"discrete plant: expected a strictly proper plant (D = 0) but found "
+                         f"D = {np.asarray(G.D).tolist()}")
+    Gz = ct.sample_system(G, spec.ts, method="zoh")
+    A, B, C = _delay_matrices(np.asarray(Gz.A, float), np.asarray(Gz.B, float), np.asarray(Gz.C, float),
+                              spec.delay)
+    return ct.ss(A, B, C, np.zeros((1, 1)), dt=spec.ts)
+
+
+def discrete_controller(K, spec):
+    """Kd = discrete_controller(K, spec): :func:`control.sample_system` with the spec's method/prewarp."""
+    return ct.sample_system(K, spec.ts, method=spec.method, prewarp_frequency=spec.prewarp)
+
+
+def _controller_matrices(K, spec):
+    """Fast discrete (A, B, C, D) of K for the optimiser (scipy.signal.cont2discrete).
+
+    Prewarped Tustin at w_p equals plain Tustin of K(kappa s), kappa = (w_p Ts/2)/tan(w_p Ts/2)
+    ... scaled as A/kappa', B/kappa' with kappa' = c_w Ts/2, c_w = w_p/tan(w_p Ts/2).
+    """
+    A, B, C, D = (np.asarray(M, float) for M in (K.A, K.B, K.C, K.D))
+    if spec.method == "tustin":
+        if spec.prewarp is not None:
+            kap = spec.prewarp / math.tan(spec.prewarp * spec.ts / 2) * spec.ts / 2
+            A, B = A / kap, B / kap
+        out = scipy.signal.cont2discrete((A, B, C, D), spec.ts, method="bilinear")
+    else:
+        out = scipy.signal.cont2discrete((A, B, C, D), spec.ts, method="zoh")
+    return tuple(np.asarray(M, float) for M in out[:4])
+
+
+def _loop_matrices(Ap, Bp, Cp, Ak, Bk, Ck, Dk):
+    """Closed loop r -> [e; u; y] (= [S; K S; T]) of U = K_d e, e = r - y, plant D = 0."""
+    n, nk = Ap.shape[0], Ak.shape[0]
+    A = np.block([[Ap - Bp @ Dk @ Cp, Bp @ Ck], [-Bk @ Cp, Ak]]) if nk else Ap - Bp @ Dk @ Cp
+    B = np.vstack([Bp @ Dk, Bk]) if nk else Bp @ Dk
+    Ce = np.hstack([-Cp, np.zeros((1, nk))])
+    Cu = np.hstack([-Dk @ Cp, Ck])
+    Cy = np.hstack([Cp, np.zeros((1, nk))])
+    D = np.array([[1.0], [float(Dk[0, 0])], [0.0]])
+    return A, B, np.vstack([Ce, Cu, Cy]), D
+
+
+def discrete_loop(Gd, Kd):
+    """M = discrete_loop(Gd, Kd): the discrete interconnection r -> [S; KS; T] (dt = Ts).
+
+    States [plant (with delay), controller]; U = K_d (r - alpha).
+    """
+    A, B, C, D = _loop_matrices(*(np.asarray(M, float) for M in (Gd.A, Gd.B, Gd.C)),
+                                *(np.asarray(M, float) for M in (Kd.A, Kd.B, Kd.C, Kd.D)))
+    return ct.ss(A, B, C, D, dt=Gd.dt)
+
+
+def loop_spectral_radius(Gd, Kd):
+    """rho = loop_spectral_radius(Gd, Kd): largest |z| of the discrete interconnection's poles."""
+    A = _loop_matrices(*(np.asarray(M, float) for M in (Gd.A, Gd.B, Gd.C)),
+                       *(np.asarray(M, float) for M in (Kd.A, Kd.B, Kd.C, Kd.D)))[0]
+    return float(np.max(np.abs(np.linalg.eigvals(A))))
+
+
+def _unit_circle_response(A, B, C, D, z):
+    """(outputs, k) responses of a SISO-input system at points z (batched solves)."""
+    n = A.shape[0]
+    M = z[:, None, None] * np.eye(n)[None] - A[None]
+    X = np.linalg.solve(M, np.broadcast_to(B, (z.size,) + B.shape))
+    return (C[None] @ X)[:, :, 0].T + D[:, :1]
+
+
+def discrete_hinf(sys, n_grid=2000):
+    """gamma, w_peak = discrete_hinf(sys): H-infinity norm of a stable discrete SISO-input system.
+
+    SLICOT AB13DD (:func:`control.linfnorm`) cross-checked against a dense
+    unit-circle grid (log-spaced up to pi/Ts); the larger value is returned
+    (a peak AB13DD missed is refined by a bounded scalar search).
+    """
+    ts = float(sys.dt)
+    g_ab, f_ab = (float(v) for v in ct.linfnorm(sys))
+    A, B, C, D = (np.asarray(M, float) for M in (sys.A, sys.B, sys.C, sys.D))
+    w = _dense_grid(ts, n_grid)
+    sig = np.linalg.norm(_unit_circle_response(A, B, C, D, np.exp(1j * w * ts)), axis=0)
+    k = int(np.argmax(sig))
+    if sig[k] <= g_ab * (1 + 1e-6):
+        return g_ab, f_ab
+    a, b = w[max(k - 1, 0)], w[min(k + 1, w.size - 1)]
+
+    def neg(x):
+        return -float(np.linalg.norm(_unit_circle_response(A, B, C, D, np.exp(1j * np.array([x]) * ts))))
+
+    r = scipy.optimize.minimize_scalar(neg, bounds=(a, b), method="bounded")
+    return (float(-r.fun), float(r.x)) if -r.fun > sig[k] else (float(sig[k]), float(w[k]))
+
+
+def _dense_grid(ts, n):
+    top = math.pi / ts
+    return np.unique(np.concatenate([np.logspace(-3, math.log10(top), n), top * np.linspace(0.5, 1.0, n // 4)]))
+
+
+# --------------------------------------------------------------------------- plants of the box
+
+def box_point_parameters(nominal, load_mass, h_b):
+    """p = box_point_parameters(nominal, m, h): the vehicle with a load m (kg) at CoG height h (m).
+
+    Point-mass convention of Table 1: m_b = m_b0 + m, I_b = m_b h^2 (the load
+    box of :data:`synth.fixed.core.LOAD_BOX`).
+    """
+    mb = nominal.m_b + float(load_mass)
+    return nominal.replace(m_b=mb, h_b=float(h_b), I_b=mb * float(h_b) ** 2)
+
+
+def _continuous_plant(params):
+    from derive.linearize import matrices
+    A, B, _ = matrices(params)
+    return np.asarray(A, float), np.asarray(B, float), np.array([[1.0, 0.0, 0.0]])
+
+
+@dataclass(frozen=True)
+class _DiscretePlant:
+    name: str
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    role: str            # "case" or "box"
+    point: tuple         # (load_mass, h_b) or ()
+
+
+class SampledContext:
+    """Everything that does not depend on the controller, computed once per (vehicle, spec, order).
+
+    ``design`` plants: the load cases (nominal first) and an ``n_box`` x ``n_box``
+    grid of the load box; ``dense``: a ``certify_grid`` grid of the box for
+    certification.  Holds their discrete matrices and unit-circle responses.
+    """
+
+    def __init__(self, parameter_set, spec, order=2, structure="tf", n_box=3,
+                 certify_grid=CERTIFY_BOX_GRID, n_grid=300, n_dense=1500):
+        self.parameter_set = parameter_set
+        self.spec = spec
+        self.struct = make_structure(structure, order)
+        nom = parameter_set.nominal
+        A, B, C = _continuous_plant(nom)
+        self.w0 = float(max(np.linalg.eigvals(A).real))
+        self.unstable_pole = self.w0
+        cases = [_DiscretePlant(c.name, *_plant_matrices(*_continuous_plant(c.parameters), spec), "case", ())
+                 for c in parameter_set.cases]
+        self.cases = tuple(cases)
+        self.design = list(cases) + [self._box_plant(m, h) for m, h in _box_points(n_box, n_box)]
+        self.dense = tuple(self._box_plant(m, h) for m, h in _box_points(*certify_grid))
+        self.certify_grid = tuple(certify_grid)
+        top = spec.nyquist
+        self.grid = np.unique(np.concatenate([np.logspace(-2, math.log10(top * (1 - 1e-4)), n_grid),
+                                              top * np.linspace(0.6, 1 - 1e-4, 40)]))
+        self.dense_w = _dense_grid(spec.ts, n_dense)
+        self.dense_w = self.dense_w[self.dense_w < top * (1 - 1e-9)]
+        self._dense_G = np.array([self._response(p, self.dense_w) for p in self.cases + self.dense])
+
+    def _box_plant(self, m, h):
+        p = box_point_parameters(self.parameter_set.nominal, m, h)
+        name = f"box_m{m:g}kg_h{h * 1000:.0f}mm".replace(".", "p")
+        return _DiscretePlant(name, *_plant_matrices(*_continuous_plant(p), self.spec), "box", (float(m), float(h)))
+
+    def _response(self, p, w):
+        z = np.exp(1j * np.asarray(w) * self.spec.ts)
+        return _unit_circle_response(p.A, p.B, p.C, np.zeros((1, 1)), z)[0]
+
+    def plant_at(self, m, h):
+        """The discrete plant at box point (m, h)."""
+        return self._box_plant(m, h)
+
+    def add_design_point(self, m, h):
+        self.design.append(self._box_plant(m, h))
+
+    def controller_response(self, theta, w):
+        """K_d(exp(j w Ts)) and its derivative in theta, shape (k,), (k, n_params)."""
+        spec, struct = self.spec, self.struct
+        w = np.asarray(w, float)
+        if spec.method == "tustin":
+            c = 2.0 / spec.ts if spec.prewarp is None else spec.prewarp / math.tan(spec.prewarp * spec.ts / 2)
+            zeta = 1j * c * np.tan(w * spec.ts / 2) / self.w0
+            a, b = struct.split(theta)
+            y = _poly_eval(np.concatenate([a, [1.0]]), zeta)
+            x = _poly_eval(b, zeta)
+            K = x / y
+            cols = [-K / y * zeta ** j for j in range(struct.order)]
+            cols += [zeta ** j / y for j in range(struct.num_degree + 1)]
+            return K, np.stack(cols, axis=1)
+        z = np.exp(1j * w * spec.ts)
+
+        def resp(th):
+            Ak, Bk, Ck, Dk = _controller_matrices(controller_ss(th, struct, self.w0), spec)
+            return _unit_circle_response(Ak, Bk, Ck, Dk, z)[0]
+
+        K = resp(theta)
+        cols = []
+        for j in range(theta.size):
+            h = 1e-7 * max(abs(theta[j]), 1e-3)
+            tp = np.array(theta, float)
+            tp[j] += h
+            cols.append((resp(tp) - K) / h)
+        return K, np.stack(cols, axis=1)
+
+    def radii(self, theta, plants=None):
+        """Spectral radius of every design plant's discrete loop."""
+        Kd = _controller_matrices(controller_ss(theta, self.struct, self.w0), self.spec)
+        plants = self.design if plants is None else plants
+        return np.array([float(np.max(np.abs(np.linalg.eigvals(_loop_matrices(p.A, p.B, p.C, *Kd)[0]))))
+                         for p in plants])
+
+
+def _box_points(n_mass, n_height):
+    return [(m, h) for m in np.linspace(*LOAD_BOX["load_mass"], n_mass)
+            for h in np.linspace(*LOAD_BOX["h_b"], n_height)]
+
+
+# --------------------------------------------------------------------------- lower bounds
+
+@dataclass(frozen=True)
+class LowerBounds:
+    """What no controller can beat on the sampled, delayed loop, per load case.
+
+    ``ks`` : tuple of (case, 1/|G_s(p_d)|): ||KS||inf >= it, G_s = G_zoh z^-d with
+    its unstable pole p_d = exp(p Ts) mirrored into the disc by an all-pass;
+    ``t`` : tuple of (case, p_d^(d + 1)): ||T||inf >= it, the ZOH's one-sample
+    lag and the delay (T = z^-(d+1) T', T'(p_d) p_d^-(d+1) = 1);
+    ``s`` : max over cases of max(1, t - 1) (||S||inf >= 1 since S(inf) = 1,
+    ||S|| >= ||T|| - 1).
+    """
+
+    ks: tuple
+    t: tuple
+    s: float
+
+    @property
+    def ks_nominal(self):
+        return self.ks[0][1]
+
+    def to_dict(self):
+        return {"KS_inf": dict(self.ks), "T_inf": dict(self.t), "S_inf": self.s}
+
+
+def lower_bounds(parameter_set, spec):
+    """lb = lower_bounds(ps, spec): :class:`LowerBounds` of every load case for the deployed loop."""
+    ks, tb = [], []
+    for c in parameter_set.cases:
+        A, B, C = _plant_matrices(*_continuous_plant(c.parameters), spec)
+        ev, V = np.linalg.eig(A)
+        k = int(np.argmax(np.abs(ev)))
+        p = ev[k]
+        if abs(p) <= 1:
+            ks.append((c.name, 0.0))
+            tb.append((c.name, 1.0))
+            continue
+        wl = np.linalg.solve(V, B)[k, 0]
+        res = complex((C @ V[:, k])[0] * wl)                # residue of G at p
+        # G_s = G (z - p)/(1 - p z) -> G_s(p) = res / (1 - p^2)
+        ks.append((c.name, float(abs(1 - p * p) / abs(res))))
+        tb.append((c.name, float(abs(p) ** (spec.delay + 1))))
+    return LowerBounds(tuple(ks), tuple(tb), float(max(1.0, max(t for _, t in tb) - 1.0)))
+
+
+# --------------------------------------------------------------------------- certification
+
+@dataclass(frozen=True)
+class WorstCase:
+    """Certified worst case of a controller over the load cases and the load box.
+
+    ``S_inf``, ``T_inf``: largest ||S||inf and ||T||inf (exact on the worst
+    points, dense unit-circle grid elsewhere); ``KS_inf``: ||KS||inf on the
+    nominal plant (exact); ``disk_margin`` = 1/S_inf (skew +1);
+    ``disk_margin_control``: python-control's :func:`control.disk_margins`
+    (skew +1) on the worst plant, ``balanced_disk_margin`` (skew 0) there;
+    ``spectral_radius``: largest |z| over every certified loop;
+    ``stable``: all of them strictly inside the unit circle.
+    """
+
+    S_inf: float
+    S_plant: str
+    S_frequency: float
+    T_inf: float
+    T_plant: str
+    KS_inf: float
+    disk_margin: float
+    disk_margin_control: float
+    balanced_disk_margin: float
+    spectral_radius: float
+    stable: bool
+    n_points: int
+    box_grid: tuple
+
+    def to_dict(self):
+        return {"S_inf": self.S_inf, "T_inf": self.T_inf, "KS_inf": self.KS_inf,
+                "disk_margin": self.disk_margin, "disk_margin_control": self.disk_margin_control,
+                "balanced_disk_margin": self.balanced_disk_margin, "S_plant": self.S_plant,
+                "S_frequency": self.S_frequency, "T_plant": self.T_plant,
+                "spectral_radius": self.spectral_radius, "stable": self.stable,
+                "points": self.n_points, "box_grid": list(self.box_grid)}
+
+
+def _exact_plant(p, Kd, ts):
+    M = ct.ss(*_loop_matrices(p.A, p.B, p.C, *(np.asarray(X, float) for X in (Kd.A, Kd.B, Kd.C, Kd.D))),
+              dt=ts)
+    s, fs = discrete_hinf(M[0, 0])
+    t, _ = discrete_hinf(M[2, 0])
+    return s, fs, t, M
+
+
+def certify_sampled(K, ctx, local_search=True, top=4):
+    """wc, table = certify_sampled(K, ctx): :class:`WorstCase` and per-load-case rows.
+
+    K is the continuous controller; it is discretised with
+    :func:`control.sample_system` (the same call ``export`` makes).  Every
+    load case and every dense box point is closed in state space; all poles
+    must satisfy |z| < 1.  |S| and |T| are evaluated on the dense unit-circle
+    grid for every point; the ``top`` worst points and every load case are
+    re-evaluated by AB13DD (:func:`discrete_hinf`), and from the worst box
+    points a bounded local search over the continuous box (Powell) looks for
+    a larger ||S||inf.  ``table``: tuple of (case, rho, S_inf, T_inf, KS_inf).
+    """
+    spec = ctx.spec
+    Kd = discrete_controller(K, spec)
+    Km = tuple(np.asarray(X, float) for X in (Kd.A, Kd.B, Kd.C, Kd.D))
+    pts = ctx.cases + ctx.dense
+    rho = np.array([float(np.max(np.abs(np.linalg.eigvals(_loop_matrices(p.A, p.B, p.C, *Km)[0]))))
+                    for p in pts])
+    stable = bool(np.all(rho < 1.0 - 1e-12))
+    z = np.exp(1j * ctx.dense_w * spec.ts)
+    Kz = _unit_circle_response(*Km, z)[0]
+    L = ctx._dense_G * Kz[None, :]
+    S = np.max(np.abs(1.0 / (1.0 + L)), axis=1)
+    T = np.max(np.abs(L / (1.0 + L)), axis=1)
+    if not stable:
+        k = int(np.argmax(rho))
+        wc = WorstCase(math.inf, pts[k].name, math.nan, math.inf, pts[k].name, math.inf, 0.0, 0.0, 0.0,
+                       float(np.max(rho)), False, len(pts), ctx.certify_grid)
+        return wc, tuple((p.name, float(r), math.inf, math.inf, math.inf) for p, r in zip(ctx.cases, rho))
+    table = []
+    s_best = (-1.0, "", math.nan)
+    t_best = (-1.0, "")
+    ks_nom = math.nan
+    exact = {}
+    for i, p in enumerate(ctx.cases):
+        s, fs, t, M = _exact_plant(p, Kd, spec.ts)
+        ks, _ = discrete_hinf(M[1, 0])
+        if i == 0:
+            ks_nom = ks
+        exact[i] = (s, fs, t)
+        table.append((p.name, float(rho[i]), s, t, ks))
+    order = np.argsort(-S)
+    for i in order[:top]:
+        if i not in exact:
+            s, fs, t, _ = _exact_plant(pts[i], Kd, spec.ts)
+            exact[int(i)] = (s, fs, t)
+    for i in order[:top]:
+        if i not in exact:
+            s, fs, t, _ = _exact_plant(pts[i], Kd, spec.ts)
+            exact[int(i)] = (s, fs, t)
+    for i in range(len(pts)):
+        s, fs, t = exact.get(i, (float(S[i]), math.nan, float(T[i])))
+        if s > s_best[0]:
+            s_best = (s, pts[i].name, fs)
+        if t > t_best[0]:
+            t_best = (t, pts[i].name)
+    n_points = len(pts)
+    if local_search:
+        starts = [pts[i].point for i in order[:2] if pts[i].role == "box"]
+        for m0, h0 in starts:
+            found = _box_local_search(ctx, Km, m0, h0)
+            if found is None:
+                continue
+            (m, h), n_eval = found
+            n_points += n_eval
+            p = ctx.plant_at(m, h)
+            r = float(np.max(np.abs(np.linalg.eigvals(_loop_matrices(p.A, p.B, p.C, *Km)[0]))))
+            if r >= 1.0 - 1e-12:
+                wc = WorstCase(math.inf, p.name, math.nan, math.inf, p.name, ks_nom, 0.0, 0.0, 0.0, r,
+                               False, n_points, ctx.certify_grid)
+                return wc, tuple(table)
+            s, fs, t, _ = _exact_plant(p, Kd, spec.ts)
+            if s > s_best[0]:
+                s_best = (s, p.name, fs)
+            if t > t_best[0]:
+                t_best = (t, p.name)
+    worst_p = next((p for p in pts if p.name == s_best[1]), None) or _plant_by_name(ctx, s_best[1])
+    dm_c, dm_b = _disk_margins(worst_p, Kd, spec.ts, ctx.dense_w)
+    wc = WorstCase(float(s_best[0]), s_best[1], float(s_best[2]), float(t_best[0]), t_best[1], float(ks_nom),
+                   1.0 / float(s_best[0]), dm_c, dm_b, float(np.max(rho)), stable, n_points, ctx.certify_grid)
+    return wc, tuple(table)
+
+
+def _plant_by_name(ctx, name):
+    for p in ctx.design:
+        if p.name == name:
+            return p
+    import re
+    m = re.match(r"box_m([0-9p.]+)kg_h([0-9]+)mm", name)
+    return ctx.plant_at(float(m.group(1).replace("p", ".")), float(m.group(2)) / 1000)
+
+
+def _disk_margins(p, Kd, ts, w):
+    """python-control's disk margins of L = G_d K_d on plant p: skew +1 (= 1/||S||inf) and skew 0."""
+    G = ct.ss(p.A, p.B, p.C, np.zeros((1, 1)), dt=ts)
+    L = ct.series(Kd, G)
+    w = np.asarray(w)[np.asarray(w) < math.pi / ts]
+    dm1 = float(ct.disk_margins(L, w, skew=1.0)[0])
+    dm0 = float(ct.disk_margins(L, w, skew=0.0)[0])
+    return dm1, dm0
+
+
+def _box_local_search(ctx, Km, m0, h0):
+    """Bounded Powell search for the largest grid ||S|| over the continuous box, from (m0, h0)."""
+    (m_lo, m_hi), (h_lo, h_hi) = LOAD_BOX["load_mass"], LOAD_BOX["h_b"]
+    z = np.exp(1j * ctx.dense_w * ctx.spec.ts)
+    Kz = _unit_circle_response(*Km, z)[0]
+    count = [0]
+
+    def neg_s(v):
+        m = min(max(v[0], m_lo), m_hi)
+        h = min(max(v[1], h_lo), h_hi)
+        p = ctx.plant_at(m, h)
+        count[0] += 1
+        if np.max(np.abs(np.linalg.eigvals(_loop_matrices(p.A, p.B, p.C, *Km)[0]))) >= 1.0:
+            return -1e6
+        L = _unit_circle_response(p.A, p.B, p.C, np.zeros((1, 1)), z)[0] * Kz
+        return -float(np.max(np.abs(1.0 / (1.0 + L))))
+
+    r = scipy.optimize.minimize(neg_s, [m0, h0], method="Powell",
+                                bounds=[(m_lo, m_hi), (h_lo, h_hi)],
+                                options={"maxfev": 40, "xtol": 1e-3, "ftol": 1e-4})
+    return (float(min(max(r.x[0], m_lo), m_hi)), float(min(max(r.x[1], h_lo), h_hi))), count[0]
+
+
+# --------------------------------------------------------------------------- the design
+
+@dataclass(frozen=True)
+class SampledDesign:
+    """One certified design of the deployed loop at one effort budget.
+
+    ``controller``: the continuous K(s) (U = K (r - alpha)); ``discrete``: K_d
+    (``control.sample_system`` of it, dt = Ts); ``worst_case``: the
+    certificate (:class:`WorstCase`); ``meets_budget``: nominal exact
+    ||KS||inf <= ``ks_max`` (1e-6 relative); ``cases``: per-load-case rows
+    (name, rho, S_inf, T_inf, KS_inf); ``design_value``: the optimiser's grid
+    value of the worst ||S|| over the design plants.
+    """
+
+    controller: ct.StateSpace
+    discrete: ct.StateSpace
+    spec: SampledSpec
+    order: int
+    structure: str
+    ks_max: float
+    worst_case: WorstCase
+    meets_budget: bool
+    cases: tuple
+    design_value: float
+    design_points: tuple
+    theta: tuple
+    elapsed: float
+    history: tuple = field(default_factory=tuple)
+
+    @property
+    def certified(self):
+        return bool(self.worst_case.stable and self.meets_budget and math.isfinite(self.worst_case.S_inf))
+
+
+def _plant_responses(plants, w, ts):
+    z = np.exp(1j * np.asarray(w) * ts)
+    return np.array([_unit_circle_response(p.A, p.B, p.C, np.zeros((1, 1)), z)[0] for p in plants])
+
+
+def _rows(ctx, theta, w, G):
+    """log|S| on every design plant (responses G) and log|KS| on the nominal one (row 0), with gradients."""
+    K, dK = ctx.controller_response(theta, w)
+    one = 1.0 + G * K[None, :]
+    a2 = np.abs(one) ** 2
+    logS = -np.log(np.abs(one))
+    gS = -np.real(np.conj(one)[:, :, None] * G[:, :, None] * dK[None]) / a2[:, :, None]
+    logKS = np.log(np.abs(K)) + logS[0]
+    gKS = np.real(np.conj(K)[:, None] * dK) / (np.abs(K) ** 2)[:, None] + gS[0]
+    return logS.ravel(), gS.reshape(-1, theta.size), logKS, gKS
+
+
+def _slsqp(ctx, theta0, w, ks_max, maxiter=150):
+    """One SLSQP solve on grid w; returns the best strictly stable iterate meeting the grid budget."""
+    plants = list(ctx.design)
+    G = _plant_responses(plants, w, ctx.spec.ts)
+    theta0 = np.asarray(theta0, float)
+    npar = theta0.size
+    scale = np.abs(theta0) + 1e-2 * max(1.0, float(np.max(np.abs(theta0))))
+    lks = math.log(ks_max * (1 - 1e-4))
+    lrho = -STABILITY_RATE * ctx.spec.ts
+    cache = {}
+
+    def ev(zv):
+        key = zv[:npar].tobytes()
+        if key not in cache:
+            cache.clear()
+            cache[key] = _rows(ctx, zv[:npar] * scale, w, G)
+        return cache[key]
+
+    def th(zv):
+        return zv[:npar] * scale
+
+    def c_s(zv):
+        return zv[-1] - ev(zv)[0]
+
+    def c_s_jac(zv):
+        g = ev(zv)[1]
+        return np.hstack([-g * scale[None, :], np.ones((g.shape[0], 1))])
+
+    def c_ks(zv):
+        return lks - ev(zv)[2]
+
+    def c_ks_jac(zv):
+        g = ev(zv)[3]
+        return np.hstack([-g * scale[None, :], np.zeros((g.shape[0], 1))])
+
+    def c_rho(zv):
+        return lrho - np.log(ctx.radii(th(zv), plants))
+
+    def c_rho_jac(zv):
+        base = c_rho(zv)
+        J = np.zeros((base.size, zv.size))
+        for j in range(npar):
+            zp = np.array(zv, float)
+            zp[j] += 1e-7
+            J[:, j] = (c_rho(zp) - base) / 1e-7
+        return J
+
+    f0 = ev(np.concatenate([theta0 / scale, [0.0]]))[0]
+    z0 = np.concatenate([theta0 / scale, [float(np.max(f0))]])
+    best = [None, math.inf]
+
+    def consider(zv):
+        t_ = th(zv)
+        lS, _, lK, _ = _rows(ctx, t_, w, G)
+        if np.max(lK) > math.log(ks_max) or np.any(np.log(ctx.radii(t_, plants)) > 0.5 * lrho):
+            return
+        v = float(np.max(lS))
+        if v < best[1]:
+            best[0], best[1] = t_.copy(), v
+
+    consider(z0)
+    res = scipy.optimize.minimize(lambda zv: zv[-1], z0, jac=lambda zv: np.eye(zv.size)[-1], method="SLSQP",
+                                  constraints=[{"type": "ineq", "fun": c_s, "jac": c_s_jac},
+                                               {"type": "ineq", "fun": c_ks, "jac": c_ks_jac},
+                                               {"type": "ineq", "fun": c_rho, "jac": c_rho_jac}],
+                                  options={"maxiter": maxiter, "ftol": 1e-9}, callback=consider)
+    consider(res.x)
+    return best[0], best[1]
+
+
+def _refine(ctx, theta, w):
+    """Grid w plus the peak frequencies of |S| (every design plant) and |KS| (nominal).
+
+    Peaks from AB13DD (:func:`control.linfnorm`) and from the dense
+    unit-circle grid (AB13DD alone can miss a narrow peak), with neighbours.
+    """
+    K = controller_ss(theta, ctx.struct, ctx.w0)
+    Km = _controller_matrices(K, ctx.spec)
+    top = ctx.spec.nyquist * (1 - 1e-4)
+    Kz, _ = ctx.controller_response(theta, ctx.dense_w)
+    G = _plant_responses(ctx.design, ctx.dense_w, ctx.spec.ts)
+    S = np.abs(1.0 / (1.0 + G * Kz[None, :]))
+    KS = np.abs(Kz / (1.0 + G[0] * Kz))
+    fs = list(ctx.dense_w[np.argmax(S, axis=1)]) + [float(ctx.dense_w[np.argmax(KS)])]
+    for i, p in enumerate(ctx.design):
+        M = ct.ss(*_loop_matrices(p.A, p.B, p.C, *Km), dt=ctx.spec.ts)
+        try:
+            fs.append(float(ct.linfnorm(M[0, 0])[1]))
+            if i == 0:
+                fs.append(float(ct.linfnorm(M[1, 0])[1]))
+        except Exception:  # noqa: BLE001 - unstable loop: nothing to add
+            continue
+    new = [w]
+    for f in fs:
+        if math.isfinite(f) and f > 0:
+            new.append(np.clip(f * np.array([0.97, 0.99, 1.0, 1.01, 1.03]), 1e-3, top))
+    return np.unique(np.concatenate(new))
+
+
+def _seed_candidates(ctx):
+    """Structured starting controllers from the plant's poles (continuous, state space).
+
+    The nominal plant has one real unstable pole p and a slow stable pole r
+    next to its zero at s = 0.  Parity interlacing asks for one real unstable
+    controller pole, placed at c = 0.35 r; the lead zeros sit at r and at
+    z2 = {0.5, 1, 2} p, the roll-off poles at f = {2, 4, 8} p (order 3: one
+    more zero/pole pair at p / 4p).  The gain k is scanned on a log grid with
+    either sign.
+    """
+    A, B, C = _continuous_plant(self_nominal(ctx))
+    ev = np.linalg.eigvals(A)
+    p = float(max(ev.real))
+    stable = ev.real[ev.real < 0]
+    r = float(-max(stable)) if stable.size else p / 50
+    r = min(r, p / 5)
+    c = 0.35 * r
+    n = ctx.struct.order
+    out = []
+    for z2 in (0.5 * p, p, 2 * p):
+        for f in (2 * p, 4 * p, 8 * p):
+            if n == 1:
+                zeros, poles = [-z2], [c]
+            elif n == 2:
+                zeros, poles = [-r, -z2], [-f, c]
+            else:
+                zeros, poles = [-r, -z2, -p], [-f, c, -4 * p]
+            if ctx.struct.name == "pd":
+                zeros = [-z2]
+            K1 = ct.ss(ct.zpk(zeros, poles, 1.0))
+            g = abs(complex(np.squeeze(K1(1j * p))))
+            gp = abs(complex(ct.ss(A, B, C, 0)(1j * p).squeeze()))
+            for k in np.geomspace(0.3, 30, 13) / (g * gp):
+                for sign in (-1.0, 1.0):
+                    out.append(ct.ss(K1.A, K1.B, sign * k * K1.C, sign * k * K1.D))
+    return out
+
+
+def self_nominal(ctx):
+    return ctx.parameter_set.nominal
+
+
+def initial_thetas(ctx, ks_max=None, count=3):
+    """Starts for the design: the structured candidates of :func:`_seed_candidates` that are strictly
+    stable on every design plant, best worst-case grid ||S|| first; those meeting ``ks_max`` on the
+    grid come before the others."""
+    G = _plant_responses(ctx.design, ctx.grid, ctx.spec.ts)
+    lim = math.log(1 - 1e-9)
+    scored = []
+    for K in _seed_candidates(ctx):
+        try:
+            th = theta_from_ss(K, ctx.struct, ctx.w0)
+        except InputError:
+            continue
+        if np.max(np.log(ctx.radii(th))) >= lim:
+            continue
+        lS, _, lK, _ = _rows(ctx, th, ctx.grid, G)
+        over = 0.0 if ks_max is None else max(0.0, float(np.max(lK)) - math.log(ks_max))
+        scored.append((over, float(np.max(lS)), len(scored), th))
+    if not scored:
+        raise InfeasibleError(f"sampled design ({ctx.spec.describe()}): no starting controller of order "
+                              f"{ctx.struct.order} stabilises every discrete loop")
+    scored.sort(key=lambda e: (e[0], e[1], e[2]))
+    return [e[3] for e in scored[:count]]
+
+
+def sampled_design(ctx, ks_max, theta0=None, seed=0, n_seeds=2, rounds=3, max_added=3, verbose=False):
+    """d = sampled_design(ctx, ks_max): the certified order-n design of the deployed loop at one budget.
+
+    Minimises the worst-case discrete ||S||inf over ``ctx.design`` subject to
+    the nominal ||KS||inf <= ``ks_max`` and strict stability, from
+    ``theta0`` (a warm start, e.g. the previous point of a front) or from
+    ``n_seeds`` seeds; then certifies (:func:`certify_sampled`).  When the
+    certified worst point of the box lies off the design set and exceeds the
+    design value, it is added to the design set and the design repeated (at
+    most ``max_added`` times).
+
+    Raises
+    ------
+    InputError
+        ``ks_max`` not above the nominal lower bound 1/|G_s(p_d)|.
+    InfeasibleError
+        no stabilising start, or no iterate meets the budget.
+    """
+    t0 = time.perf_counter()
+    lb = lower_bounds(ctx.parameter_set, ctx.spec)
+    try:
+        ks_max = float(ks_max)
+    except (TypeError, ValueError):
+        raise InputError(f"ks_max: expected a number of V/rad but found {ks_max!r}") from None
+    if not math.isfinite(ks_max) or ks_max <= lb.ks_nominal:
+        raise InputError(f"ks_max: expected a budget above the lower bound ||KS||inf >= 1/|G_s(p)| = "
+                         f"{lb.ks_nominal:.6g} V/rad of the nominal plant ({ctx.spec.describe()}) but "
+                         f"found {ks_max!r}")
+    starts = [np.asarray(theta0, float)] if theta0 is not None else initial_thetas(ctx, ks_max, n_seeds)
+    history = []
+    best = None
+    for th in starts:
+        w = ctx.grid
+        cur, val = th, math.inf
+        for _ in range(rounds):
+            new, v = _slsqp(ctx, cur, w, ks_max)
+            if new is None:
+                break
+            cur, val = new, v
+            history.append(math.exp(v))
+            w = _refine(ctx, cur, w)
+        if math.isfinite(val) and (best is None or val < best[1]):
+            best = (cur, val, w)
+    if best is None:
+        raise InfeasibleError(f"sampled design ({ctx.spec.describe()}, order {ctx.struct.order}): no "
+                              f"strictly stable iterate met ||KS||inf <= {ks_max:g} V/rad")
+    th, val, w = best
+    budget = ks_max
+    for added in range(max_added + 1):
+        K = controller_ss(th, ctx.struct, ctx.w0)
+        wc, table = certify_sampled(K, ctx)
+        if wc.stable and wc.KS_inf > ks_max * (1 + 1e-6):
+            budget *= ks_max / wc.KS_inf * (1 - 1e-4)   # the grid missed part of the KS peak
+        elif (wc.stable and wc.S_inf <= math.exp(val) * (1 + 2e-3)) or added == max_added:
+            break
+        elif not wc.stable or wc.S_plant not in {p.name for p in ctx.design}:
+            worst = _plant_by_name(ctx, wc.S_plant)
+            if worst.point and worst.name not in {p.name for p in ctx.design}:
+                ctx.add_design_point(*worst.point)
+        new, v = _slsqp(ctx, th, w, budget)
+        for _ in range(rounds - 1):
+            if new is None:
+                break
+            th, val = new, v
+            history.append(math.exp(v))
+            w = _refine(ctx, th, w)
+            new, v = _slsqp(ctx, th, w, budget)
+        if new is not None:
+            th, val = new, v
+    K = controller_ss(th, ctx.struct, ctx.w0)
+    wc, table = certify_sampled(K, ctx)
+    if verbose:
+        from derive.io import progress
+        progress(f"sampled design order {ctx.struct.order} at ||KS|| <= {ks_max:g}: worst ||S|| "
+                 f"{wc.S_inf:.4f} ({wc.S_plant}), nominal ||KS|| {wc.KS_inf:.1f}")
+    return SampledDesign(controller=K, discrete=discrete_controller(K, ctx.spec), spec=ctx.spec,
+                         order=ctx.struct.order, structure=ctx.struct.name, ks_max=ks_max, worst_case=wc,
+                         meets_budget=bool(wc.KS_inf <= ks_max * (1 + 1e-6)), cases=table,
+                         design_value=float(math.exp(val)), design_points=tuple(p.name for p in ctx.design),
+                         theta=tuple(float(v) for v in th), elapsed=time.perf_counter() - t0,
+                         history=tuple(history))
+
+
+def theta_of(K, ctx):
+    """theta of a continuous controller of the context's structure (warm start)."""
+    return theta_from_ss(K, ctx.struct, ctx.w0)
