@@ -79,6 +79,18 @@ STABILITY_RATE = 1e-3
 CERTIFY_BOX_GRID = (15, 15)
 
 
+def single_blas_thread():
+    """Context manager: one BLAS thread while the design runs (its matrices are at most 7 x 7, and a
+    threaded BLAS on a shared machine makes each small solve ~100x slower); uses threadpoolctl when
+    installed, else does nothing."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - optional
+        import contextlib
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 # --------------------------------------------------------------------------- specification
 
 @dataclass(frozen=True)
@@ -197,15 +209,26 @@ def _controller_matrices(K, spec):
 
 
 def _loop_matrices(Ap, Bp, Cp, Ak, Bk, Ck, Dk):
-    """Closed loop r -> [e; u; y] (= [S; K S; T]) of U = K_d e, e = r - y, plant D = 0."""
+    """Closed loop r -> [e; u; y] (= [S; K S; T]) of U = K_d e, e = r - y, plant D = 0.
+
+    A = [[A_p - B_p D_k C_p, B_p C_k], [-B_k C_p, A_k]] (states: plant with delay, controller).
+    """
     n, nk = Ap.shape[0], Ak.shape[0]
-    A = np.block([[Ap - Bp @ Dk @ Cp, Bp @ Ck], [-Bk @ Cp, Ak]]) if nk else Ap - Bp @ Dk @ Cp
-    B = np.vstack([Bp @ Dk, Bk]) if nk else Bp @ Dk
-    Ce = np.hstack([-Cp, np.zeros((1, nk))])
-    Cu = np.hstack([-Dk @ Cp, Ck])
-    Cy = np.hstack([Cp, np.zeros((1, nk))])
+    A = np.empty((n + nk, n + nk))
+    A[:n, :n] = Ap - Bp @ Dk @ Cp
+    A[:n, n:] = Bp @ Ck
+    A[n:, :n] = -Bk @ Cp
+    A[n:, n:] = Ak
+    B = np.empty((n + nk, 1))
+    B[:n] = Bp @ Dk
+    B[n:] = Bk
+    C = np.zeros((3, n + nk))
+    C[0, :n] = -Cp[0]
+    C[1, :n] = -(Dk @ Cp)[0]
+    C[1, n:] = Ck[0]
+    C[2, :n] = Cp[0]
     D = np.array([[1.0], [float(Dk[0, 0])], [0.0]])
-    return A, B, np.vstack([Ce, Cu, Cy]), D
+    return A, B, C, D
 
 
 def discrete_loop(Gd, Kd):
@@ -299,7 +322,7 @@ class SampledContext:
     """
 
     def __init__(self, parameter_set, spec, order=2, structure="tf", n_box=3,
-                 certify_grid=CERTIFY_BOX_GRID, n_grid=300, n_dense=1500):
+                 certify_grid=CERTIFY_BOX_GRID, n_grid=200, n_dense=1500):
         self.parameter_set = parameter_set
         self.spec = spec
         self.struct = make_structure(structure, order)
@@ -318,7 +341,9 @@ class SampledContext:
                                               top * np.linspace(0.6, 1 - 1e-4, 40)]))
         self.dense_w = _dense_grid(spec.ts, n_dense)
         self.dense_w = self.dense_w[self.dense_w < top * (1 - 1e-9)]
-        self._dense_G = np.array([self._response(p, self.dense_w) for p in self.cases + self.dense])
+        self._radii_cache = {}
+        self._dense_cache = {}
+        self._dense_G = self.dense_responses(self.cases + self.dense)
 
     def _box_plant(self, m, h):
         p = box_point_parameters(self.parameter_set.nominal, m, h)
@@ -366,11 +391,29 @@ class SampledContext:
         return K, np.stack(cols, axis=1)
 
     def radii(self, theta, plants=None):
-        """Spectral radius of every design plant's discrete loop."""
-        Kd = _controller_matrices(controller_ss(theta, self.struct, self.w0), self.spec)
+        """Spectral radius of every design plant's discrete loop (batched eigenvalues, cached per theta)."""
         plants = self.design if plants is None else plants
-        return np.array([float(np.max(np.abs(np.linalg.eigvals(_loop_matrices(p.A, p.B, p.C, *Kd)[0]))))
-                         for p in plants])
+        key = (np.asarray(theta, float).tobytes(), len(plants))
+        hit = self._radii_cache.get(key)
+        if hit is not None:
+            return hit
+        Kd = _controller_matrices(controller_ss(theta, self.struct, self.w0), self.spec)
+        A = np.array([_loop_matrices(p.A, p.B, p.C, *Kd)[0] for p in plants])
+        out = np.max(np.abs(np.linalg.eigvals(A)), axis=1)
+        if len(self._radii_cache) > 64:
+            self._radii_cache.clear()
+        self._radii_cache[key] = out
+        return out
+
+    def dense_responses(self, plants):
+        """Unit-circle responses of ``plants`` on the dense certification grid (cached by name)."""
+        out = []
+        for p in plants:
+            r = self._dense_cache.get(p.name)
+            if r is None:
+                r = self._dense_cache[p.name] = self._response(p, self.dense_w)
+            out.append(r)
+        return np.array(out)
 
 
 def _box_points(n_mass, n_height):
@@ -470,7 +513,7 @@ def _exact_plant(p, Kd, ts):
     return s, fs, t, M
 
 
-def certify_sampled(K, ctx, local_search=True, top=4):
+def certify_sampled(K, ctx, local_search=True, top=4, margins=True):
     """wc, table = certify_sampled(K, ctx): :class:`WorstCase` and per-load-case rows.
 
     K is the continuous controller; it is discretised with
@@ -480,7 +523,8 @@ def certify_sampled(K, ctx, local_search=True, top=4):
     grid for every point; the ``top`` worst points and every load case are
     re-evaluated by AB13DD (:func:`discrete_hinf`), and from the worst box
     points a bounded local search over the continuous box (Powell) looks for
-    a larger ||S||inf.  ``table``: tuple of (case, rho, S_inf, T_inf, KS_inf).
+    a larger ||S||inf (``local_search``).  ``margins``: python-control's disk
+    margins on the worst plant (else NaN).  ``table``: tuple of (case, rho, S_inf, T_inf, KS_inf).
     """
     spec = ctx.spec
     Kd = discrete_controller(K, spec)
@@ -547,7 +591,7 @@ def certify_sampled(K, ctx, local_search=True, top=4):
             if t > t_best[0]:
                 t_best = (t, p.name)
     worst_p = next((p for p in pts if p.name == s_best[1]), None) or _plant_by_name(ctx, s_best[1])
-    dm_c, dm_b = _disk_margins(worst_p, Kd, spec.ts, ctx.dense_w)
+    dm_c, dm_b = _disk_margins(worst_p, Kd, spec.ts, ctx.dense_w) if margins else (math.nan, math.nan)
     wc = WorstCase(float(s_best[0]), s_best[1], float(s_best[2]), float(t_best[0]), t_best[1], float(ks_nom),
                    1.0 / float(s_best[0]), dm_c, dm_b, float(np.max(rho)), stable, n_points, ctx.certify_grid)
     return wc, tuple(table)
@@ -591,7 +635,7 @@ def _box_local_search(ctx, Km, m0, h0):
 
     r = scipy.optimize.minimize(neg_s, [m0, h0], method="Powell",
                                 bounds=[(m_lo, m_hi), (h_lo, h_hi)],
-                                options={"maxfev": 40, "xtol": 1e-3, "ftol": 1e-4})
+                                options={"maxfev": 24, "xtol": 1e-3, "ftol": 1e-4})
     return (float(min(max(r.x[0], m_lo), m_hi)), float(min(max(r.x[1], h_lo), h_hi))), count[0]
 
 
@@ -646,8 +690,12 @@ def _rows(ctx, theta, w, G):
     return logS.ravel(), gS.reshape(-1, theta.size), logKS, gKS
 
 
-def _slsqp(ctx, theta0, w, ks_max, maxiter=150):
-    """One SLSQP solve on grid w; returns the best strictly stable iterate meeting the grid budget."""
+def _slsqp(ctx, theta0, w, ks_max, maxiter=150, band=math.log(4.0)):
+    """One SLSQP solve on grid w; returns the best strictly stable iterate meeting the grid budget.
+
+    Rows of |S| more than a factor exp(``band``) below the current worst are
+    left out of this solve (the caller refines and re-solves).
+    """
     plants = list(ctx.design)
     G = _plant_responses(plants, w, ctx.spec.ts)
     theta0 = np.asarray(theta0, float)
@@ -668,10 +716,10 @@ def _slsqp(ctx, theta0, w, ks_max, maxiter=150):
         return zv[:npar] * scale
 
     def c_s(zv):
-        return zv[-1] - ev(zv)[0]
+        return zv[-1] - ev(zv)[0][keep]
 
     def c_s_jac(zv):
-        g = ev(zv)[1]
+        g = ev(zv)[1][keep]
         return np.hstack([-g * scale[None, :], np.ones((g.shape[0], 1))])
 
     def c_ks(zv):
@@ -694,6 +742,7 @@ def _slsqp(ctx, theta0, w, ks_max, maxiter=150):
         return J
 
     f0 = ev(np.concatenate([theta0 / scale, [0.0]]))[0]
+    keep = np.flatnonzero(f0 >= float(np.max(f0)) - band)   # rows that can become active this round
     z0 = np.concatenate([theta0 / scale, [float(np.max(f0))]])
     best = [None, math.inf]
 
@@ -726,7 +775,7 @@ def _refine(ctx, theta, w):
     Km = _controller_matrices(K, ctx.spec)
     top = ctx.spec.nyquist * (1 - 1e-4)
     Kz, _ = ctx.controller_response(theta, ctx.dense_w)
-    G = _plant_responses(ctx.design, ctx.dense_w, ctx.spec.ts)
+    G = ctx.dense_responses(ctx.design)
     S = np.abs(1.0 / (1.0 + G * Kz[None, :]))
     KS = np.abs(Kz / (1.0 + G[0] * Kz))
     fs = list(ctx.dense_w[np.argmax(S, axis=1)]) + [float(ctx.dense_w[np.argmax(KS)])]
@@ -811,7 +860,7 @@ def initial_thetas(ctx, ks_max=None, count=3):
     return [e[3] for e in scored[:count]]
 
 
-def sampled_design(ctx, ks_max, theta0=None, seed=0, n_seeds=2, rounds=3, max_added=3, verbose=False):
+def sampled_design(ctx, ks_max, theta0=None, n_seeds=2, rounds=4, max_added=3, verbose=False):
     """d = sampled_design(ctx, ks_max): the certified order-n design of the deployed loop at one budget.
 
     Minimises the worst-case discrete ||S||inf over ``ctx.design`` subject to
@@ -829,6 +878,11 @@ def sampled_design(ctx, ks_max, theta0=None, seed=0, n_seeds=2, rounds=3, max_ad
     InfeasibleError
         no stabilising start, or no iterate meets the budget.
     """
+    with single_blas_thread():
+        return _sampled_design(ctx, ks_max, theta0, n_seeds, rounds, max_added, verbose)
+
+
+def _sampled_design(ctx, ks_max, theta0, n_seeds, rounds, max_added, verbose):
     t0 = time.perf_counter()
     lb = lower_bounds(ctx.parameter_set, ctx.spec)
     try:
@@ -841,17 +895,25 @@ def sampled_design(ctx, ks_max, theta0=None, seed=0, n_seeds=2, rounds=3, max_ad
                          f"found {ks_max!r}")
     starts = [np.asarray(theta0, float)] if theta0 is not None else initial_thetas(ctx, ks_max, n_seeds)
     history = []
-    best = None
-    for th in starts:
-        w = ctx.grid
+
+    def descend(th, w, budget, n_rounds):
         cur, val = th, math.inf
-        for _ in range(rounds):
-            new, v = _slsqp(ctx, cur, w, ks_max)
+        w = _refine(ctx, th, w)
+        for _ in range(n_rounds):
+            new, v = _slsqp(ctx, cur, w, budget)
             if new is None:
                 break
+            done = math.isfinite(val) and val - v < 1e-4
             cur, val = new, v
             history.append(math.exp(v))
             w = _refine(ctx, cur, w)
+            if done:
+                break
+        return cur, val, w
+
+    best = None
+    for th in starts:
+        cur, val, w = descend(th, ctx.grid, ks_max, rounds)
         if math.isfinite(val) and (best is None or val < best[1]):
             best = (cur, val, w)
     if best is None:
@@ -859,29 +921,31 @@ def sampled_design(ctx, ks_max, theta0=None, seed=0, n_seeds=2, rounds=3, max_ad
                               f"strictly stable iterate met ||KS||inf <= {ks_max:g} V/rad")
     th, val, w = best
     budget = ks_max
-    for added in range(max_added + 1):
-        K = controller_ss(th, ctx.struct, ctx.w0)
-        wc, table = certify_sampled(K, ctx)
+    seen = []           # (certificate, table, theta, design value) of every candidate certified
+
+    def good(wc):
+        return wc.stable and wc.KS_inf <= ks_max * (1 + 1e-6) and math.isfinite(wc.S_inf)
+
+    for k in range(max_added + 1):
+        wc, table = certify_sampled(controller_ss(th, ctx.struct, ctx.w0), ctx)
+        seen.append((wc, table, th, val))
+        if k == max_added:
+            break
         if wc.stable and wc.KS_inf > ks_max * (1 + 1e-6):
             budget *= ks_max / wc.KS_inf * (1 - 1e-4)   # the grid missed part of the KS peak
-        elif (wc.stable and wc.S_inf <= math.exp(val) * (1 + 2e-3)) or added == max_added:
+        elif wc.stable and wc.S_inf <= math.exp(val) * (1 + 2e-3):
             break
-        elif not wc.stable or wc.S_plant not in {p.name for p in ctx.design}:
+        else:
             worst = _plant_by_name(ctx, wc.S_plant)
             if worst.point and worst.name not in {p.name for p in ctx.design}:
                 ctx.add_design_point(*worst.point)
-        new, v = _slsqp(ctx, th, w, budget)
-        for _ in range(rounds - 1):
-            if new is None:
-                break
-            th, val = new, v
-            history.append(math.exp(v))
-            w = _refine(ctx, th, w)
-            new, v = _slsqp(ctx, th, w, budget)
-        if new is not None:
-            th, val = new, v
+        new, v, w = descend(th, w, budget, 2)
+        if not math.isfinite(v):
+            break
+        th, val = new, v
+    ok = [e for e in seen if good(e[0])]
+    wc, table, th, val = min(ok, key=lambda e: e[0].S_inf) if ok else seen[-1]
     K = controller_ss(th, ctx.struct, ctx.w0)
-    wc, table = certify_sampled(K, ctx)
     if verbose:
         from derive.io import progress
         progress(f"sampled design order {ctx.struct.order} at ||KS|| <= {ks_max:g}: worst ||S|| "
