@@ -17,8 +17,14 @@ One JSON object.  Keys (any other key is an error, so typos do not pass)::
       "C": [[c1, c2, ...]],                     1 x n   } n = 0 (a static
       "D": [[d]],                               1 x 1   } gain): A = B = C = []
       "num": [b_m, ..., b_0],                   descending powers of s
-      "den": [a_n, ..., a_0]                    descending powers of s, a_n != 0
+      "den": [a_n, ..., a_0],                   descending powers of s, a_n != 0
+      "dt": 0.01                                optional: a discrete controller
     }
+
+With ``"dt"`` (a positive sampling time in s) the controller is discrete:
+``A B C D`` map e[k] to u[k], ``num``/``den`` are in descending powers of z,
+and the agreement check below compares at z = exp(j w dt) (w below pi/dt).
+``export`` uses such a controller as it is, at its own dt.
 
 Either the state space (all four of ``A B C D``) or the transfer function
 (``num`` and ``den``) or both must be given.  With both, the state space is
@@ -109,7 +115,7 @@ import scipy.linalg
 
 from .errors import ControllerSpecError
 from .io import atomic_write_text, dumps_json
-from .lti import as_siso, freqresp, ss_zpk
+from .lti import as_siso, freqresp, frequency_points, ss_zpk
 
 __all__ = [
     "Controller",
@@ -128,7 +134,7 @@ __all__ = [
 ]
 
 FORMAT_TAG = "flywheel-bike-controller/1"
-_KEYS = ("format", "name", "metadata", "A", "B", "C", "D", "num", "den")
+_KEYS = ("format", "name", "metadata", "A", "B", "C", "D", "num", "den", "dt")
 #: Relative tolerance of the ss/tf agreement check (plus the Horner rounding bound).
 AGREEMENT_RTOL = 1e-6
 _CHECK_FREQUENCIES = np.logspace(-2, 3, 16)
@@ -379,11 +385,20 @@ def tf_to_ss(num, den, where="transfer function"):
     return zpk_to_ss(zeros, poles, gain), zeros, poles, gain
 
 
-def _tf_mismatch(sys, num, den, w=_CHECK_FREQUENCIES):
-    """Largest relative ss/tf difference minus Horner rounding allowance."""
+def _check_frequencies(sys):
+    """The 16 check frequencies; for a discrete system spread below its Nyquist frequency pi/dt."""
+    if sys.isctime():
+        return _CHECK_FREQUENCIES
+    return np.logspace(-2, np.log10(0.95 * np.pi / sys.dt), 16)
+
+
+def _tf_mismatch(sys, num, den, w=None):
+    """Largest relative ss/tf difference minus Horner rounding allowance (on the unit circle if discrete)."""
+    w = _check_frequencies(sys) if w is None else w
     g_ss = freqresp(sys, w)
-    nv, nb = horner(num, 1j * w)
-    dv, db = horner(den, 1j * w)
+    pts = frequency_points(w, 0 if sys.isctime() else sys.dt)
+    nv, nb = horner(num, pts)
+    dv, db = horner(den, pts)
     with np.errstate(divide="ignore", invalid="ignore"):
         g_tf = nv / dv
         scale = np.maximum(np.abs(g_ss), np.abs(g_tf))
@@ -424,6 +439,13 @@ def controller_from_dict(data, source="<dict>"):
         raise ControllerSpecError(
             f"{src}: metadata: expected a JSON object but found {type(metadata).__name__}")
     metadata = dict(metadata)
+    dt = 0
+    if "dt" in data:
+        dt = data["dt"]
+        if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not math.isfinite(dt) or dt <= 0:
+            raise ControllerSpecError(
+                f"{src}: dt: expected a positive sampling time in s (a discrete controller) but found {dt!r}")
+        dt = float(dt)
 
     ss_keys = [k for k in "ABCD" if k in data]
     tf_keys = [k for k in ("num", "den") if k in data]
@@ -465,7 +487,7 @@ def controller_from_dict(data, source="<dict>"):
             if m.shape != exp:
                 raise ControllerSpecError(
                     f"{src}: {key}: expected shape {exp} but found {m.shape}")
-        sys = ct.ss(A, B, C, D)
+        sys = ct.ss(A, B, C, D, dt=dt)
     if tf_keys:
         num = _coefficients(data["num"], "num", src)
         den = _coefficients(data["den"], "den", src)
@@ -481,6 +503,8 @@ def controller_from_dict(data, source="<dict>"):
                 f"denominator degree {len(den) - 1} (expected a proper controller)")
         if sys is None:
             sys, _, _, _ = tf_to_ss(num, den, where=src)
+            if dt:
+                sys = ct.ss(sys.A, sys.B, sys.C, sys.D, dt=dt)
             rel, allowance = _tf_mismatch(sys, num, den)
             worst = float(np.max(rel))
             if np.any(rel > AGREEMENT_RTOL + allowance):
@@ -497,7 +521,7 @@ def controller_from_dict(data, source="<dict>"):
                 raise ControllerSpecError(
                     f"{src}: num/den disagree with the state space A, B, C, D: relative "
                     f"frequency-response difference {rel[i]:.3g} at w = "
-                    f"{_CHECK_FREQUENCIES[i]:.3g} rad/s (expected <= {AGREEMENT_RTOL:g})")
+                    f"{_check_frequencies(sys)[i]:.3g} rad/s (expected <= {AGREEMENT_RTOL:g})")
     return Controller(name=name, ss=sys, metadata=_freeze(metadata), source=source)
 
 
@@ -551,7 +575,7 @@ def controller_to_dict(ss, metadata=None, name=None):
         if name is None:
             name = ss.name
         ss = ss.ss
-    as_siso(ss, "controller_to_dict")
+    as_siso(ss, "controller_to_dict", time="any")
     sys = ss
     if metadata is None:
         metadata = {}
@@ -572,6 +596,8 @@ def controller_to_dict(ss, metadata=None, name=None):
     data["D"] = np.asarray(sys.D, dtype=float).tolist()
     data["num"] = [float(np.real(v)) for v in num]
     data["den"] = [float(np.real(v)) for v in den]
+    if not sys.isctime():
+        data["dt"] = float(sys.dt)
     return data
 
 

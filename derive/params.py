@@ -128,6 +128,8 @@ class ParameterSet:
     cases: tuple
     #: The ``[tolerance]`` table (:class:`derive.tolerance.Tolerances`); exact when absent.
     tolerance: object = NO_TOLERANCES
+    #: The ``[requirements]`` table (:class:`derive.requirements.Requirements`, defaults when absent).
+    requirements: object = None
 
     def case(self, name):
         """The :class:`LoadCase` called ``name``."""
@@ -226,8 +228,12 @@ def parameters_from_dict(data, source="<dict>"):
     if not isinstance(data, dict):
         raise ParameterError([f"expected a table at top level but found {type(data).__name__}"], source)
     for key in data:
-        if key not in ("parameters", "load_case", "tolerance"):
-            problems.append(f"{key}: unknown top-level key; expected 'parameters', 'load_case' and 'tolerance'")
+        if key not in ("parameters", "load_case", "tolerance", "requirements"):
+            problems.append(f"{key}: unknown top-level key; expected 'parameters', 'load_case', 'tolerance' "
+                            f"and 'requirements'")
+    from .requirements import requirements_from_dict
+    requirements, req_problems = requirements_from_dict(data.get("requirements"))
+    problems += req_problems
     base = data.get("parameters")
     if base is None:
         problems.append("parameters: missing table [parameters]")
@@ -279,4 +285,4 @@ def parameters_from_dict(data, source="<dict>"):
     for name, desc, overrides in parsed_cases:
         params = dataclasses.replace(nominal, **{k: float(v) for k, v in overrides.items()})
         cases.append(LoadCase(name, desc, params, tuple(sorted((k, float(v)) for k, v in overrides.items()))))
-    return ParameterSet(source, nominal, tuple(cases), tolerance)
+    return ParameterSet(source, nominal, tuple(cases), tolerance, requirements)

@@ -463,6 +463,8 @@ def add_fixed_arguments(parser):
                             help="fixed: search approach")
     if "--seed" not in have:
         parser.add_argument("--seed", type=int, default=0, help="fixed: seed of the starting points")
+    from synth.fixed.sampled_cmd import add_sampled_arguments
+    add_sampled_arguments(parser)
 
 
 def synth_fixed(args):
@@ -478,6 +480,9 @@ def synth_fixed(args):
     from derive import load_parameters
     from derive.io import dumps_json, progress
 
+    if any(getattr(args, k, None) not in (None, False) for k in ("ts", "delay", "pareto", "prewarp", "ks_max")):
+        from synth.fixed.sampled_cmd import synth_sampled
+        return synth_sampled(args)          # the sampled, delayed loop (and its front)
     ps = load_parameters(getattr(args, "params", None))
     order = getattr(args, "order", 2)
     structure = getattr(args, "structure", "tf")
