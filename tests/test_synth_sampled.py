@@ -1,0 +1,347 @@
+"""Tests of the sampled, delayed fixed-structure design and its Pareto front.
+
+Everything a design claims is re-computed here with python-control only
+(code the design does not use for its numbers): the ZOH plant by
+``control.sample_system``, the delay as ``z^-1``, the controller by
+``control.sample_system`` from the continuous design, the loop by
+``control.feedback``, its poles by ``control.poles``, and |S|, |KS|, |T| on a
+dense unit-circle grid by ``control.frequency_response`` -- on every load case
+and on a 21 x 21 grid of the load box that differs from the 15 x 15 grid the
+certificate uses.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import warnings
+
+import control as ct
+import numpy as np
+import pytest
+
+from derive import linear_plant, load_parameters
+from derive.controllers import controller_from_dict, controller_to_dict
+from derive.errors import InputError, ParameterError
+from derive.params import parameters_from_dict
+from derive.requirements import DEFAULTS, requirements_from_dict
+from synth.fixed.core import LOAD_BOX
+from synth.fixed.sampled import (SampledContext, certify_sampled, discrete_controller, discrete_plant,
+                                 lower_bounds, sampled_design, sampled_spec)
+
+warnings.filterwarnings("ignore", category=FutureWarning)
+
+TS = 0.01   # s, the paper's Arduino loop (section 4.3)
+#: fixed:2, the continuous order-2 search result quoted by the design notes:
+#: -1581.5 (s+0.1115)(s+6.093)/((s+16.73)(s-0.04253))
+FIXED2 = ct.ss(ct.zpk([-0.1115, -6.093], [-16.73, 0.04253], -1581.5))
+
+
+@pytest.fixture(scope="session")
+def ps():
+    return load_parameters()
+
+
+@pytest.fixture(scope="session")
+def ctx_d1(ps):
+    return SampledContext(ps, sampled_spec(TS, 1), order=2)
+
+
+@pytest.fixture(scope="session")
+def design_d1(ctx_d1):
+    return sampled_design(ctx_d1, 3000.0)
+
+
+# --------------------------------------------------------------------------- independent re-computation
+
+def _box_params(nom, m, h):
+    mb = nom.m_b + m
+    return nom.replace(m_b=mb, h_b=h, I_b=mb * h * h)
+
+
+def _independent_plants(ps, n=21):
+    out = [(c.name, linear_plant(c.parameters, c.name).ss) for c in ps.cases]
+    for m in np.linspace(*LOAD_BOX["load_mass"], n):
+        for h in np.linspace(*LOAD_BOX["h_b"], n):
+            out.append((f"m{m:.2f}_h{h:.4f}", linear_plant(_box_params(ps.nominal, m, h)).ss))
+    return out
+
+
+def _independent_loop(G, K, ts, delay, method="tustin", prewarp=None):
+    """S, KS, T of the sampled loop, built from python-control only."""
+    Gd = ct.sample_system(G, ts, method="zoh")
+    if delay:
+        Gd = ct.series(ct.tf([1.0], [1.0, 0.0], ts), Gd)
+    Kd = ct.sample_system(K, ts, method=method, prewarp_frequency=prewarp)
+    L = ct.series(Kd, Gd)
+    one = ct.ss([], [], [], [[1.0]], dt=ts)
+    S = ct.feedback(one, L)
+    return S, ct.feedback(Kd, Gd), ct.feedback(L, one)
+
+
+def _unit_circle_max(sys, ts, n=3000):
+    w = np.unique(np.concatenate([np.logspace(-3, math.log10(math.pi / ts * 0.9999), n),
+                                  np.linspace(0.5, 0.9999, n // 3) * math.pi / ts]))
+    return float(np.max(np.abs(ct.frequency_response(sys, w).magnitude)))
+
+
+@pytest.fixture(scope="session")
+def independent_d1(ps, design_d1):
+    rows = []
+    for name, G in _independent_plants(ps):
+        S, KS, T = _independent_loop(G, design_d1.controller, TS, 1)
+        rho = float(np.max(np.abs(ct.poles(S))))
+        rows.append((name, rho, _unit_circle_max(S, TS), _unit_circle_max(T, TS), _unit_circle_max(KS, TS)))
+    return rows
+
+
+@pytest.mark.slow
+def test_every_discrete_pole_inside_the_unit_circle_independently(independent_d1, design_d1):
+    worst = max(independent_d1, key=lambda r: r[1])
+    assert worst[1] < 1.0, f"{worst[0]}: |z| = {worst[1]}"
+    assert design_d1.worst_case.stable
+    assert design_d1.worst_case.spectral_radius < 1.0
+
+
+@pytest.mark.slow
+def test_dense_unit_circle_norms_never_above_the_certificate(independent_d1, design_d1):
+    wc = design_d1.worst_case
+    s = max(independent_d1, key=lambda r: r[2])
+    t = max(independent_d1, key=lambda r: r[3])
+    assert s[2] <= wc.S_inf * (1 + 1e-6), f"||S|| {s[2]} on {s[0]} above the certificate {wc.S_inf}"
+    assert t[3] <= wc.T_inf * (1 + 1e-6), f"||T|| {t[3]} on {t[0]} above the certificate {wc.T_inf}"
+    # the certificate is attained (exact norm of its worst plant), not a loose bound
+    assert s[2] >= wc.S_inf * (1 - 2e-2)
+    nominal = independent_d1[0]
+    assert nominal[0] == "nominal"
+    assert nominal[4] <= wc.KS_inf * (1 + 1e-6)
+    assert wc.KS_inf <= 3000.0 * (1 + 1e-6)
+    assert wc.disk_margin == pytest.approx(1.0 / wc.S_inf)
+    # python-control's disk margin of skew +1 is 1/||S||inf of the worst plant
+    assert wc.disk_margin_control == pytest.approx(wc.disk_margin, rel=1e-3)
+
+
+# --------------------------------------------------------------------------- bars (the paper's file)
+
+@pytest.mark.slow
+def test_bar_one_sample_delay_ks_3000(design_d1):
+    # bar: order 2, Ts = 10 ms, Tustin, one sample of delay, ||KS|| <= 3000 V/rad: ||S|| <= 4.1
+    assert design_d1.certified
+    assert design_d1.worst_case.S_inf <= 4.1
+
+
+@pytest.mark.slow
+def test_fixed2_on_the_delayed_loop_reproduces_the_quoted_number(ctx_d1):
+    # quoted: today's fixed:2 reaches worst-case ||S|| 16.7 with one sample of delay
+    wc, _ = certify_sampled(FIXED2, ctx_d1)
+    assert wc.stable
+    assert wc.S_inf == pytest.approx(16.7, abs=0.05)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("delay, ks_max, bar", [(0, 3000.0, 3.1), (1, 6000.0, 2.8)])
+def test_bars_without_delay_and_with_a_larger_budget(ps, delay, ks_max, bar):
+    d = sampled_design(SampledContext(ps, sampled_spec(TS, delay), order=2), ks_max)
+    assert d.certified
+    assert d.worst_case.KS_inf <= ks_max * (1 + 1e-6)
+    assert d.worst_case.S_inf <= bar
+
+
+# --------------------------------------------------------------------------- the front
+
+@pytest.fixture(scope="session")
+def front_d1(ps, ctx_d1):
+    from synth.fixed.pareto import pareto_front
+    return pareto_front(ps, order=2, spec=ctx_d1.spec, ks_max=3000.0)
+
+
+@pytest.mark.slow
+def test_front_monotone_certified_and_within_budgets(front_d1):
+    pts = front_d1.points
+    assert len(pts) >= 8
+    budgets = [p.budget for p in pts]
+    assert budgets == sorted(budgets)
+    s = [p.S_inf for p in pts]
+    assert all(b <= a * (1 + 1e-9) for a, b in zip(s, s[1:])), s
+    for p in pts:
+        assert p.design.certified
+        assert p.KS_inf <= p.budget * (1 + 1e-6)
+        assert p.S_inf >= front_d1.lower_bounds.s
+        assert p.KS_inf >= front_d1.lower_bounds.ks_nominal
+    assert front_d1.monotone and front_d1.certified
+
+
+@pytest.mark.slow
+def test_front_not_dominated_by_other_designs(ps, ctx_d1, front_d1):
+    from derive.controllers import PAPER_CONTROLLER_NAMES, paper_controller
+    others = {"fixed:2": FIXED2}
+    others.update({f"paper:{n}": paper_controller(n).ss for n in PAPER_CONTROLLER_NAMES})
+    for name, K in others.items():
+        wc, _ = certify_sampled(K, ctx_d1, local_search=False, margins=False)
+        if not wc.stable:
+            continue
+        for p in front_d1.points:
+            dominated = wc.KS_inf <= p.KS_inf and wc.S_inf < p.S_inf
+            assert not dominated, (f"{name} (||KS|| {wc.KS_inf:.1f}, ||S|| {wc.S_inf:.4f}) dominates the "
+                                   f"front point at {p.budget:.0f} (||KS|| {p.KS_inf:.1f}, ||S|| {p.S_inf:.4f})")
+
+
+# --------------------------------------------------------------------------- building blocks
+
+def test_discrete_plant_is_zoh_times_delay(ps):
+    G = linear_plant(ps.nominal).ss
+    spec = sampled_spec(TS, 1)
+    Gd = discrete_plant(G, spec)
+    ref = ct.series(ct.tf([1.0], [1.0, 0.0], TS), ct.sample_system(G, TS, method="zoh"))
+    w = np.logspace(-2, math.log10(0.99 * math.pi / TS), 50)
+    a = ct.frequency_response(Gd, w).complex.ravel()
+    b = ct.frequency_response(ref, w).complex.ravel()
+    assert np.allclose(a, b, rtol=1e-9, atol=0)
+
+
+@pytest.mark.parametrize("method, prewarp", [("tustin", None), ("tustin", 40.0), ("zoh", None)])
+def test_controller_response_on_the_unit_circle_is_the_sampled_controller(ps, method, prewarp):
+    ctx = SampledContext(ps, sampled_spec(TS, 0, method, prewarp), order=2, certify_grid=(2, 2))
+    from synth.fixed.sampled import theta_of
+    th = theta_of(FIXED2, ctx)
+    w = np.logspace(-2, math.log10(0.99 * math.pi / TS), 40)
+    K, dK = ctx.controller_response(th, w)
+    ref = ct.frequency_response(discrete_controller(FIXED2, ctx.spec), w).complex.ravel()
+    assert np.allclose(K, ref, rtol=1e-6)
+    # derivative against a central difference of the exact response
+    j = 2
+    h = 1e-6 * abs(th[j])
+    tp, tm = th.copy(), th.copy()
+    tp[j] += h
+    tm[j] -= h
+    Kp, _ = ctx.controller_response(tp, w)
+    Km, _ = ctx.controller_response(tm, w)
+    assert np.allclose(dK[:, j], (Kp - Km) / (2 * h), rtol=1e-3, atol=1e-6 * np.max(np.abs(dK[:, j])))
+
+
+def test_lower_bounds_hold_for_a_stabilising_design(ps, ctx_d1):
+    lb = lower_bounds(ps, ctx_d1.spec)
+    wc, table = certify_sampled(FIXED2, ctx_d1, local_search=False, margins=False)
+    assert wc.stable
+    ks = dict(lb.ks)
+    t = dict(lb.t)
+    for name, rho, s, tt, k in table:
+        assert k >= ks[name] * (1 - 1e-9)
+        assert tt >= t[name] * (1 - 1e-9)
+        assert s >= lb.s
+    # the effort bound from the residue equals 1/|G_s(p_d)| with G_s = G (z - p)/(1 - p z) evaluated near p
+    G = discrete_plant(linear_plant(ps.nominal).ss, ctx_d1.spec)
+    p = max(np.abs(ct.poles(G)))
+    z = p * (1 + 1e-7)
+    Gs = complex(ct.evalfr(G, z)) * (z - p) / (1 - p * z)
+    assert 1 / abs(Gs) == pytest.approx(lb.ks_nominal, rel=1e-5)
+
+
+def test_spec_collects_every_problem():
+    with pytest.raises(InputError, match=r"sampling time Ts: .* found -1.*delay: expected 0 or 1 .* found 2"):
+        sampled_spec(-1, 2)
+    with pytest.raises(InputError, match=r"prewarp: applies to the Tustin method only"):
+        sampled_spec(TS, 0, "zoh", 10.0)
+    with pytest.raises(InputError, match=r"prewarp: expected a frequency in \(0, pi/Ts\)"):
+        sampled_spec(TS, 0, "tustin", 1000.0)
+    with pytest.raises(InputError, match=r"discretization: expected one of"):
+        sampled_spec(TS, 0, "foh")
+
+
+def test_budget_below_the_lower_bound_is_refused(ctx_d1):
+    with pytest.raises(InputError, match=r"ks_max: expected a budget above the lower bound"):
+        sampled_design(ctx_d1, 100.0)
+
+
+def test_discrete_controller_file_round_trip():
+    Kd = ct.sample_system(FIXED2, TS, method="tustin")
+    data = controller_to_dict(Kd, {"m": 1}, name="k")
+    assert data["dt"] == TS
+    back = controller_from_dict(json.loads(json.dumps(data)))
+    assert back.ss.dt == TS
+    w = np.logspace(-2, 2, 20)
+    assert np.allclose(ct.frequency_response(back.ss, w).complex, ct.frequency_response(Kd, w).complex)
+    tf_only = {k: v for k, v in data.items() if k not in "ABCD"}
+    assert controller_from_dict(tf_only).ss.dt == TS
+    with pytest.raises(Exception, match=r"dt: expected a positive sampling time"):
+        controller_from_dict({**data, "dt": -0.01})
+    bad = dict(data, num=[2 * v for v in data["num"]])
+    with pytest.raises(Exception, match=r"num/den disagree .* at w = .* rad/s"):   # checked on the unit circle
+        controller_from_dict(bad)
+    assert "dt" not in controller_to_dict(FIXED2)
+
+
+def test_requirements_defaults_and_problems(ps):
+    assert ps.requirements == DEFAULTS
+    assert (DEFAULTS.ts, DEFAULTS.delay, DEFAULTS.ks_max, DEFAULTS.min_disk_margin, DEFAULTS.order) == \
+        (0.01, 1, 3000.0, None, 2)
+    req, problems = requirements_from_dict({"ts": 0.005, "delay": 0, "ks_max": 4000, "min_disk_margin": 0.3,
+                                            "order": 3})
+    assert not problems and req.ts == 0.005 and req.order == 3 and req.min_disk_margin == 0.3
+    req, problems = requirements_from_dict({"ts": -1, "delay": 2, "ks_max": "x", "order": 4, "colour": 1,
+                                            "min_disk_margin": 1.5})
+    assert req is None
+    text = "\n".join(problems)
+    for key in ("ts", "delay", "ks_max", "order", "colour", "min_disk_margin"):
+        assert f"requirements.{key}" in text
+    raw = {"parameters": {k: getattr(ps.nominal, k) for k in ps.nominal.as_dict()},
+           "requirements": {"delay": 3}}
+    with pytest.raises(ParameterError, match=r"requirements\.delay: expected 0 or 1"):
+        parameters_from_dict(raw)
+    raw["requirements"] = {"ks_max": 2500.0}
+    assert parameters_from_dict(raw).requirements.ks_max == 2500.0
+
+
+# --------------------------------------------------------------------------- command line
+
+def _cli(argv, capsys):
+    from validate.cli import main
+    code = main(argv)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--ts", "0.01", "--delay", "2"], r"--delay: expected 0 or 1"),
+    (["--ts", "-0.01"], r"--ts: expected a positive number of seconds but found -0.01"),
+    (["--ts", "0.01", "--ks-max", "500"], r"--ks-max: expected a budget above the lower bound .* found 500"),
+    (["--delay", "1"], r"--delay: needs --ts"),
+    (["--pareto"], r"--pareto: needs --ts"),
+])
+def test_bad_flags_exit_2_naming_the_problem(flags, message, capsys):
+    code, out, err = _cli(["synth", "--method", "fixed", *flags], capsys)
+    assert code == 2
+    assert out == ""
+    assert "Traceback" not in err
+    import re
+    assert re.search(message, err), err
+
+
+@pytest.mark.slow
+def test_cli_json_keeps_todays_keys_and_adds_the_sampled_ones(capsys, tmp_path):
+    out_file = tmp_path / "k.json"
+    code, out, _ = _cli(["synth", "--method", "fixed", "--ts", "0.01", "--delay", "1", "--ks-max", "3000",
+                         "--json", "--out", str(out_file)], capsys)
+    assert code == 0
+    data = json.loads(out)
+    today = {"method", "case", "gamma", "gamma_checked", "gamma_opt", "order", "closed_loop_stable",
+             "spectral_abscissa", "closed_loop_poles", "norms", "limits", "parity_interlacing", "details",
+             "controller", "worst_case_gamma", "worst_case_plant", "structure", "approach", "plant_gammas",
+             "ks_norm_nominal", "minimal_effort_bound", "load_box_stable", "load_box_worst_abscissa",
+             "load_box_grid", "controller_poles", "margins"}
+    assert today <= set(data)
+    assert {"ts", "delay", "worst_case"} <= set(data)
+    assert {"S_inf", "T_inf", "KS_inf", "disk_margin"} <= set(data["worst_case"])
+    assert data["ts"] == 0.01 and data["delay"] == 1
+    assert data["worst_case"]["S_inf"] <= 4.1
+    assert data["worst_case"]["KS_inf"] <= 3000.0 * (1 + 1e-6)
+    assert data["controller"]["dt"] == 0.01
+    K = controller_from_dict(json.loads(out_file.read_text()))
+    assert K.ss.dt == 0.01
+    # the file's discrete controller closes a stable loop on every load case (python-control only)
+    for c in load_parameters().cases:
+        Gd = ct.series(ct.tf([1.0], [1.0, 0.0], 0.01),
+                       ct.sample_system(linear_plant(c.parameters).ss, 0.01, method="zoh"))
+        S = ct.feedback(ct.ss([], [], [], [[1.0]], dt=0.01), ct.series(K.ss, Gd))
+        assert np.max(np.abs(ct.poles(S))) < 1
