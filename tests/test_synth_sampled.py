@@ -345,3 +345,59 @@ def test_cli_json_keeps_todays_keys_and_adds_the_sampled_ones(capsys, tmp_path):
                        ct.sample_system(linear_plant(c.parameters).ss, 0.01, method="zoh"))
         S = ct.feedback(ct.ss([], [], [], [[1.0]], dt=0.01), ct.series(K.ss, Gd))
         assert np.max(np.abs(ct.poles(S))) < 1
+
+
+@pytest.mark.slow
+def test_report_front_section_figure_and_table(ps, front_d1, tmp_path):
+    from validate.report.front import FrontSection, front_figure, front_json, front_markers, front_table
+    marks = front_markers(ps, (("fixed:2", FIXED2), ("paper:zhou2", __import__("derive.controllers", fromlist=["x"])
+                                                      .paper_controller("zhou2").ss)))
+    section = FrontSection(front_d1, marks, ps.requirements)
+    png = front_figure(tmp_path / "front.png", section)
+    assert png.stat().st_size > 1000
+    text = "\n".join(front_table(section))
+    assert "fixed:2" in text and "paper:zhou2" in text
+    assert text.count("\n| ") >= len(front_d1.points) + len(ps.cases)
+    data = json.loads(json.dumps(front_json(section)))
+    assert len(data["points"]) == len(front_d1.points)
+    assert data["others"]["fixed:2"]["S_inf"] == pytest.approx(16.7, abs=0.05)
+    # zhou2 is a stable controller: it cannot stabilise the plant (parity interlacing), sampled or not
+    assert data["others"]["paper:zhou2"]["stable"] is False
+
+
+# --------------------------------------------------------------------------- nonlinear sampled, delayed loop
+
+def test_tustin_preimage_is_exact(design_d1):
+    from validate.deploy.sampled_recovery import delayed_loop_controller, tustin_preimage
+    for delay in (0, 1):
+        L = delayed_loop_controller(design_d1.discrete, delay)
+        back = ct.sample_system(tustin_preimage(L), TS, method="tustin")
+        w = np.logspace(-2, math.log10(0.99 * math.pi / TS), 60)
+        assert np.allclose(ct.frequency_response(back, w).complex, ct.frequency_response(L, w).complex,
+                           rtol=1e-8, atol=1e-9)
+
+
+@pytest.fixture(scope="session")
+def recovery_d1(ps, design_d1):
+    from validate.deploy.sampled_recovery import sampled_recovery_cases
+    return sampled_recovery_cases(design_d1.discrete, 1, ps)
+
+
+@pytest.mark.slow
+def test_delayed_loop_recovers_what_the_delay_allows(ps, recovery_d1):
+    from validate.deploy.sampled_recovery import delay_recovery_bound
+    for c, r in zip(ps.cases, recovery_d1):
+        bound = delay_recovery_bound(c.parameters, TS, 1)
+        assert r.recoverable.linear_gate == "stable"
+        # within the multisection's 0.01 deg of the best any input can do after one empty sample
+        assert r.fraction >= bound - 0.01 / r.limit.limit_deg - 1e-3, (c.name, r.fraction, bound)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="one sample of delay from rest costs exp(-p Ts) = 0.92-0.94 of the "
+                   "undelayed physical limit for any controller: the 95 % bar cannot be met")
+def test_delayed_loop_recovers_95_percent_of_the_physical_limit(recovery_d1):
+    fractions = [r.fraction for r in recovery_d1]
+    # measured with the order-2 design at ||KS|| <= 3000, Ts = 10 ms, Tustin, one sample (case3 worst)
+    assert min(fractions) == pytest.approx(0.9233, abs=3e-3)
+    assert min(fractions) >= 0.95

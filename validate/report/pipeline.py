@@ -136,6 +136,7 @@ class RunReport:
     deployment: tuple        # (controller key, validate.deploy.DeploymentStudy) at Ts = 10 ms
     zhou2_sampled: object    # validate.deploy.SampledLoopCheck of paper:zhou2 at 10 ms (section 4.3)
     timings: tuple           # (stage, seconds)
+    front: object = None     # validate.report.front.FrontSection: the sampled loop's Pareto front
 
     def verdict(self, key):
         return next(v for v in self.verdicts if v.controller.key == key)
@@ -250,6 +251,9 @@ def run_pipeline(parameter_set, progress=_stderr, fixed_orders=FIXED_ORDERS, wor
                       for n in fixed_orders]
         jobs = [(k, pool.submit(assess, k, parameter_set, weights)) for k in controllers]
         ncfmr_job = pool.submit(deployment_study, "paper:ncfmr2", prewarp=150.0, params=parameter_set)
+        from validate.report.front import front_section
+        front_job = pool.submit(front_section, parameter_set,
+                                tuple((k.key, k.ss) for k in controllers if k.origin in ("paper", "reduced")))
         fixed = tuple(f.result() for f in fixed_jobs)
         say("[run]   fixed-structure search done")
         fixed_controllers = [ControllerUnderTest(f"fixed:{r.order}", "fixed", r.order, r.controller,
@@ -263,10 +267,15 @@ def run_pipeline(parameter_set, progress=_stderr, fixed_orders=FIXED_ORDERS, wor
             say(f"[run]   validated {k.key}")
         deployment = ([("fixed:2", fixed2_job.result())] if fixed2_job is not None else [])
         deployment.append(("paper:ncfmr2", ncfmr_job.result()))
+        front = front_job.result()
+    from dataclasses import replace as _replace
+    from validate.report.front import front_markers
+    front = _replace(front, others=front.others + front_markers(
+        parameter_set, tuple((k.key, k.ss) for k in fixed_controllers), front.requirements))
     limits_deg = tuple((r.case, r.limit.limit_deg) for r in verdicts[0].recovery)
     zhou2_sampled = sampled_closed_loop(discretize("paper:zhou2", 0.01, "tustin"), parameter_set)
     timings.append(("end", time.perf_counter()))
     spans = tuple((timings[i][0], timings[i + 1][1] - timings[i][1]) for i in range(len(timings) - 1))
     return RunReport(parameter_set.source, tuple((c.name, c.parameters) for c in parameter_set.cases), derived,
                      parity, limits, weights, synthesis, fixed, optima, tuple(reductions), tables,
-                     tuple(verdicts), limits_deg, tuple(deployment), zhou2_sampled, spans)
+                     tuple(verdicts), limits_deg, tuple(deployment), zhou2_sampled, spans, front)

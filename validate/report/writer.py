@@ -120,7 +120,17 @@ def results_dict(report, claims):
                             for key, st in report.deployment},
         "controllers": verdicts,
         "claims": [c.as_dict() for c in claims],
+        "pareto_front": _front_json(report),
     }
+
+
+def _front_json(report):
+    if getattr(report, "front", None) is None:
+        return None
+    from validate.report.front import front_json
+    data = front_json(report.front)
+    data.pop("elapsed", None)                      # results.json carries no timings
+    return data
 
 
 def _figures(report, fig_dir, workers=None):
@@ -165,6 +175,11 @@ def _figures(report, fig_dir, workers=None):
         sv = {k: r.singular_values for k, r in report.reductions}
         jobs.append(pool.submit(figures.singular_values_figure, fig_dir / "hsv_reductions.png", sv))
         out.append(("hsv_reductions.png", "Singular values of each reduction of R(s) (method-specific)."))
+        if getattr(report, "front", None) is not None:
+            from validate.report.front import front_figure
+            jobs.append(pool.submit(front_figure, fig_dir / "pareto_front.png", report.front))
+            out.append(("pareto_front.png", "Worst-case ||S||inf over the load box against the nominal ||KS||inf "
+                        "of the sampled loop: the front and where the other designs sit."))
         for job in jobs:
             job.result()
     return out
@@ -230,6 +245,9 @@ def render_markdown(report, claims, figure_list, timings=None):
         L += ["## Deployment at Ts = 10 ms (section 4.3): continuous and sampled side by side", ""]
         for key, study in report.deployment:
             L += [f"### {key}", "", "```", study.text(), "```", ""]
+    if getattr(report, "front", None) is not None:
+        from validate.report.front import front_table
+        L += ["## The sampled loop: effort against robustness (Pareto front)", ""] + front_table(report.front) + [""]
     L += ["## Figures", ""]
     for name, caption in figure_list:
         L += [f"![{caption}](figures/{name})", "", f"*{caption}*", ""]

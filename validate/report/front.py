@@ -1,0 +1,135 @@
+"""The Pareto front of the deployed loop in the report: figure, table, and where other designs sit.
+
+``section = front_section(parameter_set, others)`` traces the front of the
+requirements' order (``[requirements]``, :mod:`derive.requirements`: order 2,
+Ts = 10 ms, one sample of delay by default) with
+:func:`synth.fixed.pareto.pareto_front`, and places every other controller
+of the pipeline (the paper's, our reductions, the continuous ``fixed:N``) on
+the same axes: its certified worst-case discrete ||S||inf over the load box
+against its nominal discrete ||KS||inf, both for the same sampled, delayed
+loop (:func:`synth.fixed.sampled.certify_sampled`; Tustin at Ts).  A design
+whose loop is unstable somewhere in the box is listed, not drawn.
+
+The table also carries the lower bounds no controller can beat
+(:func:`synth.fixed.sampled.lower_bounds`): ||KS||inf >= 1/|G_s(p_d)| per
+load case, ||T||inf >= p_d^(d+1) (the ZOH's lag and the delay) and
+||S||inf >= 1.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+__all__ = ["FrontSection", "front_section", "front_markers", "front_figure", "front_table", "front_json"]
+
+
+@dataclass(frozen=True)
+class FrontSection:
+    """The front and the markers: ``others`` is a tuple of (key, WorstCase)."""
+
+    front: object
+    others: tuple
+    requirements: object
+
+
+def front_section(parameter_set, others=(), requirements=None):
+    """section = front_section(ps, [(key, K_continuous), ...]): the front and where ``others`` sit."""
+    from synth.fixed.pareto import pareto_front
+    from synth.fixed.sampled import SampledContext, certify_sampled, sampled_spec
+
+    req = requirements or parameter_set.requirements
+    spec = sampled_spec(req.ts, req.delay)
+    ctx = SampledContext(parameter_set, spec, order=req.order)
+    front = pareto_front(parameter_set, order=req.order, spec=spec, ks_max=req.ks_max, context=ctx)
+    return FrontSection(front, front_markers(parameter_set, others, req, ctx), req)
+
+
+def front_markers(parameter_set, others, requirements=None, context=None):
+    """((key, WorstCase or reason), ...): where each continuous controller sits on the sampled loop."""
+    from synth.fixed.sampled import SampledContext, certify_sampled, sampled_spec
+
+    req = requirements or parameter_set.requirements
+    ctx = context or SampledContext(parameter_set, sampled_spec(req.ts, req.delay), order=req.order)
+    marks = []
+    for key, K in others:
+        try:
+            wc, _ = certify_sampled(K, ctx, local_search=False, margins=False)
+        except Exception as exc:  # noqa: BLE001 - a controller that cannot be sampled is reported, not drawn
+            marks.append((key, str(exc)))
+            continue
+        marks.append((key, wc))
+    return tuple(marks)
+
+
+def front_figure(path, section):
+    """Write the front figure (PNG, atomic) and return its path."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from validate.report.figures import _save
+
+    f = section.front
+    fig, ax = plt.subplots(figsize=(7.5, 5))
+    ks = [p.KS_inf for p in f.points]
+    s = [p.S_inf for p in f.points]
+    ax.step(ks, s, where="post", color="C0", lw=1.5, label=f"front, order {f.order} ({f.spec.describe()})")
+    ax.plot(ks, s, "o", color="C0")
+    ax.axvline(f.lower_bounds.ks_nominal, color="k", ls=":", lw=1,
+               label=f"||KS||inf >= 1/|G_s(p_d)| = {f.lower_bounds.ks_nominal:.0f} V/rad (nominal)")
+    ax.axhline(f.lower_bounds.s, color="k", ls="--", lw=0.8, label="||S||inf >= 1")
+    colors = {"paper": "C3", "reduced": "C2", "fixed": "C1", "synth": "C4"}
+    for key, wc in section.others:
+        if isinstance(wc, str) or not wc.stable or not math.isfinite(wc.S_inf):
+            continue
+        kind = key.split(":")[0]
+        ax.plot(wc.KS_inf, wc.S_inf, "s" if kind == "paper" else "^", color=colors.get(kind, "C5"), ms=6)
+        ax.annotate(key, (wc.KS_inf, wc.S_inf), fontsize=7, xytext=(3, 3), textcoords="offset points")
+    if section.requirements is not None:
+        ax.axvline(section.requirements.ks_max, color="C0", ls="-.", lw=0.8,
+                   label=f"requirement ks_max = {section.requirements.ks_max:g} V/rad")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("nominal discrete ||KS||inf  [V/rad]")
+    ax.set_ylabel("worst-case discrete ||S||inf over the load box")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, loc="upper right")
+    ax.set_title("Effort against robustness of the sampled loop (markers: other designs, same loop)", fontsize=9)
+    return _save(fig, path)
+
+
+def front_table(section):
+    """Markdown lines: the front's points, the lower bounds per case, the other designs."""
+    f = section.front
+    lb = f.lower_bounds
+    L = [f"Front of order {f.order}, {f.spec.describe()} ({len(f.points)} points, monotone: {f.monotone}, "
+         f"each certified: {f.certified}; {f.elapsed:.1f} s).", "",
+         "| budget ||KS|| [V/rad] | ||KS||inf | worst ||S||inf | disk margin 1/||S|| | ||T||inf | worst plant |",
+         "|---|---|---|---|---|---|"]
+    for p in f.points:
+        w = p.design.worst_case
+        L.append(f"| {p.budget:.0f} | {w.KS_inf:.1f} | {w.S_inf:.4f} | {w.disk_margin:.4f} | {w.T_inf:.4f} | "
+                 f"{w.S_plant}{' (carried from the smaller budget)' if p.carried else ''} |")
+    L += ["", "Lower bounds of the sampled, delayed loop (any controller):", "",
+          "| case | ||KS||inf >= 1/|G_s(p_d)| [V/rad] | ||T||inf >= p_d^(d+1) | ||S||inf >= |", "|---|---|---|---|"]
+    for (name, k), (_, t) in zip(lb.ks, lb.t):
+        L.append(f"| {name} | {k:.1f} | {t:.4f} | {lb.s:g} |")
+    L += ["", "Other designs on the same sampled loop:", "",
+          "| controller | nominal ||KS||inf | worst ||S||inf | stable on the box |", "|---|---|---|---|"]
+    for key, wc in section.others:
+        if isinstance(wc, str):
+            L.append(f"| {key} | - | - | not assessed: {wc} |")
+        elif not wc.stable:
+            L.append(f"| {key} | - | - | no: |z| = {wc.spectral_radius:.4f} on {wc.S_plant} |")
+        else:
+            L.append(f"| {key} | {wc.KS_inf:.1f} | {wc.S_inf:.4f} | yes |")
+    return L
+
+
+def front_json(section):
+    """JSON-ready dict of the section."""
+    out = section.front.to_dict()
+    out["others"] = {key: (wc if isinstance(wc, str) else wc.to_dict()) for key, wc in section.others}
+    out["requirements"] = section.requirements.to_dict() if section.requirements is not None else None
+    return out
