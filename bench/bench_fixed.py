@@ -7,7 +7,14 @@ optimiser's grid value and the number of objective evaluations recorded,
 side by side with the bar: 1.05 x max over the load cases of each case's own
 full-order optimum (Riccati, synth.riccati) and the time of those optima.
 
+With ``--pareto`` it instead traces the Pareto front of the sampled loop
+(``--ts``, ``--delay``; order ``--order``) and prints its wall time against
+the bar (one front of order 2 <= 20 s on this machine) and against a peer in
+the same run: one sampled design at the requirement's budget from seeds
+(the front's first point costs about that; the others are warm-started).
+
 Usage: python3 bench/bench_fixed.py [--order N] [--structure tf|pd] [--seeds K]
+       python3 bench/bench_fixed.py --pareto [--order N] [--ts 0.01] [--delay 1]
 """
 
 from __future__ import annotations
@@ -24,7 +31,12 @@ def main(argv=None):
     ap.add_argument("--order", type=int, default=2)
     ap.add_argument("--structure", default="tf")
     ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--pareto", action="store_true")
+    ap.add_argument("--ts", type=float, default=0.01)
+    ap.add_argument("--delay", type=int, default=1)
     a = ap.parse_args(argv)
+    if a.pareto:
+        return _pareto(a)
 
     from derive import load_parameters
     from synth.fixed import APPROACHES, fixed_structure_search, plant_optima
@@ -54,6 +66,33 @@ def main(argv=None):
     print("time ratios vs local: " + ", ".join(f"{k} {v / times['local']:.2f}" for k, v in times.items()))
     print(f"time ratio default (convex+local) vs the five full-order Riccati optima: "
           f"{times['convex+local'] / t_opt:.1f}")
+    return 0
+
+
+def _pareto(a):
+    import os
+
+    from derive import load_parameters
+    from synth.fixed.pareto import pareto_front
+    from synth.fixed.sampled import SampledContext, sampled_design, sampled_spec
+
+    ps = load_parameters()
+    spec = sampled_spec(a.ts, a.delay)
+    t = time.perf_counter()
+    d = sampled_design(SampledContext(ps, spec, order=a.order), 3000.0)
+    t_one = time.perf_counter() - t
+    t = time.perf_counter()
+    f = pareto_front(ps, order=a.order, spec=spec, ks_max=3000.0)
+    t_front = time.perf_counter() - t
+    print(f"load average before/after: {os.getloadavg()}")
+    print(f"one sampled design (order {a.order}, {spec.describe()}, ||KS|| <= 3000): {t_one:.2f} s, "
+          f"worst ||S|| {d.worst_case.S_inf:.4f}")
+    print(f"front of {len(f.points)} points (context included): {t_front:.2f} s  (bar <= 20 s: "
+          f"{t_front <= 20}), monotone {f.monotone}, certified {f.certified}")
+    for p in f.points:
+        print(f"  budget {p.budget:8.1f}  ||KS|| {p.KS_inf:8.1f}  worst ||S|| {p.S_inf:.4f}"
+              f"{'  (carried)' if p.carried else ''}")
+    print(f"time ratio front / one design: {t_front / t_one:.2f}")
     return 0
 
 

@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from dataclasses import dataclass, field
 
 import control as ct
@@ -198,14 +199,19 @@ def _controller_matrices(K, spec):
     ... scaled as A/kappa', B/kappa' with kappa' = c_w Ts/2, c_w = w_p/tan(w_p Ts/2).
     """
     A, B, C, D = (np.asarray(M, float) for M in (K.A, K.B, K.C, K.D))
-    if spec.method == "tustin":
-        if spec.prewarp is not None:
-            kap = spec.prewarp / math.tan(spec.prewarp * spec.ts / 2) * spec.ts / 2
-            A, B = A / kap, B / kap
-        out = scipy.signal.cont2discrete((A, B, C, D), spec.ts, method="bilinear")
-    else:
-        out = scipy.signal.cont2discrete((A, B, C, D), spec.ts, method="zoh")
-    return tuple(np.asarray(M, float) for M in out[:4])
+    if spec.method == "tustin" and spec.prewarp is not None:
+        kap = spec.prewarp / math.tan(spec.prewarp * spec.ts / 2) * spec.ts / 2
+        A, B = A / kap, B / kap
+    with warnings.catch_warnings():
+        # an iterate with a controller pole at s = 2/Ts has no Tustin image: scipy warns about the
+        # singular I - A Ts/2 and returns garbage; it is rejected below (non-finite -> unstable)
+        warnings.simplefilter("ignore")
+        out = scipy.signal.cont2discrete((A, B, C, D), spec.ts,
+                                         method="bilinear" if spec.method == "tustin" else "zoh")
+    out = tuple(np.asarray(M, float) for M in out[:4])
+    if spec.method == "tustin" and np.linalg.cond(np.eye(A.shape[0]) - A * spec.ts / 2) > 1e12:
+        out = tuple(np.full_like(M, np.nan) for M in out)
+    return out
 
 
 def _loop_matrices(Ap, Bp, Cp, Ak, Bk, Ck, Dk):
@@ -398,8 +404,11 @@ class SampledContext:
         if hit is not None:
             return hit
         Kd = _controller_matrices(controller_ss(theta, self.struct, self.w0), self.spec)
-        A = np.array([_loop_matrices(p.A, p.B, p.C, *Kd)[0] for p in plants])
-        out = np.max(np.abs(np.linalg.eigvals(A)), axis=1)
+        if not all(np.all(np.isfinite(M)) for M in Kd):
+            out = np.full(len(plants), np.inf)
+        else:
+            A = np.array([_loop_matrices(p.A, p.B, p.C, *Kd)[0] for p in plants])
+            out = np.max(np.abs(np.linalg.eigvals(A)), axis=1)
         if len(self._radii_cache) > 64:
             self._radii_cache.clear()
         self._radii_cache[key] = out
