@@ -56,7 +56,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import control as ct
 import numpy as np
@@ -339,6 +339,7 @@ class SampledContext:
         cases = [_DiscretePlant(c.name, *_plant_matrices(*_continuous_plant(c.parameters), spec), "case", ())
                  for c in parameter_set.cases]
         self.cases = tuple(cases)
+        self.named = {p.name: p for p in cases}
         self.design = list(cases) + [self._box_plant(m, h) for m, h in _box_points(n_box, n_box)]
         self.dense = tuple(self._box_plant(m, h) for m, h in _box_points(*certify_grid))
         self.certify_grid = tuple(certify_grid)
@@ -349,12 +350,17 @@ class SampledContext:
         self.dense_w = self.dense_w[self.dense_w < top * (1 - 1e-9)]
         self._radii_cache = {}
         self._dense_cache = {}
+        self.lower_bounds = lower_bounds(parameter_set, spec)
         self._dense_G = self.dense_responses(self.cases + self.dense)
 
     def _box_plant(self, m, h):
+        name = f"box_m{m:.4g}kg_h{h * 1000:.4g}mm".replace(".", "p")
+        if name in self.named:
+            return self.named[name]
         p = box_point_parameters(self.parameter_set.nominal, m, h)
-        name = f"box_m{m:g}kg_h{h * 1000:.0f}mm".replace(".", "p")
-        return _DiscretePlant(name, *_plant_matrices(*_continuous_plant(p), self.spec), "box", (float(m), float(h)))
+        plant = _DiscretePlant(name, *_plant_matrices(*_continuous_plant(p), self.spec), "box", (float(m), float(h)))
+        self.named[name] = plant
+        return plant
 
     def _response(self, p, w):
         z = np.exp(1j * np.asarray(w) * self.spec.ts)
@@ -403,7 +409,7 @@ class SampledContext:
         hit = self._radii_cache.get(key)
         if hit is not None:
             return hit
-        Kd = _controller_matrices(controller_ss(theta, self.struct, self.w0), self.spec)
+        Kd = _controller_matrices(_companion(theta, self.struct, self.w0), self.spec)
         if not all(np.all(np.isfinite(M)) for M in Kd):
             out = np.full(len(plants), np.inf)
         else:
@@ -423,6 +429,35 @@ class SampledContext:
                 r = self._dense_cache[p.name] = self._response(p, self.dense_w)
             out.append(r)
         return np.array(out)
+
+
+def _companion(theta, struct, w0):
+    """Unbalanced observer-canonical (A, B, C, D) of K(theta): for pole computations only (n <= 3).
+
+    :func:`synth.fixed.core.controller_ss` is the same system, diagonally balanced; the
+    closed-loop eigenvalues do not depend on the realisation.
+    """
+    a, b = struct.split(theta)
+    n = struct.order
+    bb = np.zeros(n + 1)
+    bb[: b.size] = b
+    d = bb[n]
+    A = np.zeros((n, n))
+    A[:, 0] = -a[::-1]
+    if n > 1:
+        A[:-1, 1:] = np.eye(n - 1)
+    B = (bb[:n] - d * a)[::-1].reshape(n, 1)
+    C = np.zeros((1, n))
+    C[0, 0] = 1.0
+    return _Matrices(w0 * A, w0 * B, C, np.array([[d]]))
+
+
+@dataclass(frozen=True)
+class _Matrices:
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
 
 
 def _box_points(n_mass, n_height):
@@ -607,19 +642,15 @@ def certify_sampled(K, ctx, local_search=True, top=4, margins=True):
 
 
 def _plant_by_name(ctx, name):
-    for p in ctx.design:
-        if p.name == name:
-            return p
-    import re
-    m = re.match(r"box_m([0-9p.]+)kg_h([0-9]+)mm", name)
-    return ctx.plant_at(float(m.group(1).replace("p", ".")), float(m.group(2)) / 1000)
+    """A plant the context has built (load case, design or dense point, local-search point)."""
+    return ctx.named[name]
 
 
 def _disk_margins(p, Kd, ts, w):
     """python-control's disk margins of L = G_d K_d on plant p: skew +1 (= 1/||S||inf) and skew 0."""
     G = ct.ss(p.A, p.B, p.C, np.zeros((1, 1)), dt=ts)
     L = ct.series(Kd, G)
-    w = np.asarray(w)[np.asarray(w) < math.pi / ts]
+    w = np.asarray(w)[np.asarray(w) < math.pi / ts][::3]
     dm1 = float(ct.disk_margins(L, w, skew=1.0)[0])
     dm0 = float(ct.disk_margins(L, w, skew=0.0)[0])
     return dm1, dm0
@@ -893,7 +924,7 @@ def sampled_design(ctx, ks_max, theta0=None, n_seeds=2, rounds=4, max_added=3, v
 
 def _sampled_design(ctx, ks_max, theta0, n_seeds, rounds, max_added, verbose):
     t0 = time.perf_counter()
-    lb = lower_bounds(ctx.parameter_set, ctx.spec)
+    lb = ctx.lower_bounds
     try:
         ks_max = float(ks_max)
     except (TypeError, ValueError):
@@ -936,7 +967,7 @@ def _sampled_design(ctx, ks_max, theta0, n_seeds, rounds, max_added, verbose):
         return wc.stable and wc.KS_inf <= ks_max * (1 + 1e-6) and math.isfinite(wc.S_inf)
 
     for k in range(max_added + 1):
-        wc, table = certify_sampled(controller_ss(th, ctx.struct, ctx.w0), ctx)
+        wc, table = certify_sampled(controller_ss(th, ctx.struct, ctx.w0), ctx, margins=False)
         seen.append((wc, table, th, val))
         if k == max_added:
             break
@@ -955,6 +986,10 @@ def _sampled_design(ctx, ks_max, theta0, n_seeds, rounds, max_added, verbose):
     ok = [e for e in seen if good(e[0])]
     wc, table, th, val = min(ok, key=lambda e: e[0].S_inf) if ok else seen[-1]
     K = controller_ss(th, ctx.struct, ctx.w0)
+    if wc.stable:
+        dm_c, dm_b = _disk_margins(_plant_by_name(ctx, wc.S_plant), discrete_controller(K, ctx.spec), ctx.spec.ts,
+                                   ctx.dense_w)
+        wc = replace(wc, disk_margin_control=dm_c, balanced_disk_margin=dm_b)
     if verbose:
         from derive.io import progress
         progress(f"sampled design order {ctx.struct.order} at ||KS|| <= {ks_max:g}: worst ||S|| "
