@@ -401,3 +401,16 @@ def test_delayed_loop_recovers_95_percent_of_the_physical_limit(recovery_d1):
     # measured with the order-2 design at ||KS|| <= 3000, Ts = 10 ms, Tustin, one sample (case3 worst)
     assert min(fractions) == pytest.approx(0.9233, abs=3e-3)
     assert min(fractions) >= 0.95
+
+
+@pytest.mark.slow
+def test_recommendation_follows_the_requirements(front_d1):
+    from derive.requirements import Requirements
+    from validate.report.front import recommend_from_front
+    rec = recommend_from_front(front_d1, Requirements(ks_max=3000.0))
+    assert rec.met and rec.point.KS_inf <= 3000.0 * (1 + 1e-6)
+    assert rec.point.S_inf == min(p.S_inf for p in front_d1.points if p.KS_inf <= 3000.0 * (1 + 1e-6))
+    rec = recommend_from_front(front_d1, Requirements(ks_max=3000.0, min_disk_margin=0.35))
+    assert not rec.met and "min_disk_margin = 0.35 cannot be met within ks_max = 3000" in rec.problems[0]
+    rec = recommend_from_front(front_d1, Requirements(ks_max=1000.0))
+    assert rec.point is None and "ks_max = 1000 V/rad cannot be met" in rec.problems[0]

@@ -21,7 +21,59 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["FrontSection", "front_section", "front_markers", "front_figure", "front_table", "front_json"]
+__all__ = ["FrontSection", "front_section", "front_markers", "front_figure", "front_table", "front_json",
+           "FrontRecommendation", "recommend_from_front"]
+
+
+@dataclass(frozen=True)
+class FrontRecommendation:
+    """The front's point that meets the requirements (``point``, None if none does), whether every
+    requirement is ``met``, and ``problems``: each requirement that cannot be met, by how much."""
+
+    point: object
+    met: bool
+    problems: tuple
+
+    def to_dict(self):
+        p = self.point
+        return {"met": self.met, "problems": list(self.problems),
+                "budget": None if p is None else p.budget,
+                "worst_case": None if p is None else p.design.worst_case.to_dict(),
+                "controller": None if p is None else {
+                    k: __import__("numpy").asarray(getattr(p.design.discrete, k), float).tolist() for k in "ABCD"},
+                "dt": None if p is None else p.design.spec.ts}
+
+
+def recommend_from_front(front, requirements):
+    """rec = recommend_from_front(front, req): the point with the largest disk margin within ``ks_max``.
+
+    If no certified point meets ``ks_max``, the smallest ||KS||inf on the front
+    is reported with the shortfall; if the chosen point's disk margin
+    1/||S||inf is below ``min_disk_margin``, the budget the front needs for it
+    (its first point that reaches it) or the best margin of the whole front.
+    """
+    problems = []
+    pt = front.best_within(requirements.ks_max)
+    if pt is None:
+        ok = [p for p in front.points if p.design.certified]
+        low = min((p.KS_inf for p in ok), default=float("nan"))
+        problems.append(f"ks_max = {requirements.ks_max:g} V/rad cannot be met by the order-{front.order} front: its "
+                        f"smallest certified ||KS||inf is {low:.1f} V/rad ({low - requirements.ks_max:+.1f}); "
+                        f"no controller can go below {front.lower_bounds.ks_nominal:.1f} V/rad")
+        return FrontRecommendation(None, False, tuple(problems))
+    dm = requirements.min_disk_margin
+    if dm is not None and pt.disk_margin < dm:
+        reach = [p for p in front.points if p.design.certified and p.disk_margin >= dm]
+        if reach:
+            problems.append(f"min_disk_margin = {dm:g} cannot be met within ks_max = {requirements.ks_max:g} V/rad: "
+                            f"the best there is {pt.disk_margin:.4f} ({pt.disk_margin - dm:+.4f}); the front reaches "
+                            f"it at ||KS||inf = {reach[0].KS_inf:.1f} V/rad")
+        else:
+            best = max(front.points, key=lambda p: p.disk_margin)
+            problems.append(f"min_disk_margin = {dm:g} cannot be met by the order-{front.order} front: the best is "
+                            f"{best.disk_margin:.4f} ({best.disk_margin - dm:+.4f}) at ||KS||inf = "
+                            f"{best.KS_inf:.1f} V/rad")
+    return FrontRecommendation(pt, not problems, tuple(problems))
 
 
 @dataclass(frozen=True)
@@ -111,6 +163,16 @@ def front_table(section):
         w = p.design.worst_case
         L.append(f"| {p.budget:.0f} | {w.KS_inf:.1f} | {w.S_inf:.4f} | {w.disk_margin:.4f} | {w.T_inf:.4f} | "
                  f"{w.S_plant}{' (carried from the smaller budget)' if p.carried else ''} |")
+    if section.requirements is not None:
+        rec = recommend_from_front(f, section.requirements)
+        r = section.requirements
+        head = (f"Requirements: Ts = {r.ts:g} s, delay {r.delay}, ks_max = {r.ks_max:g} V/rad, min_disk_margin = "
+                f"{r.min_disk_margin if r.min_disk_margin is not None else 'none'}, order {r.order}. ")
+        if rec.point is not None:
+            w = rec.point.design.worst_case
+            head += (f"Recommended: the point at budget {rec.point.budget:.0f} V/rad (||KS||inf {w.KS_inf:.1f}, "
+                     f"worst ||S||inf {w.S_inf:.4f}, disk margin {w.disk_margin:.4f}).")
+        L += ["", head] + [f"- not met: {p}" for p in rec.problems]
     L += ["", "Lower bounds of the sampled, delayed loop (any controller):", "",
           "| case | ||KS||inf >= 1/|G_s(p_d)| [V/rad] | ||T||inf >= p_d^(d+1) | ||S||inf >= |", "|---|---|---|---|"]
     for (name, k), (_, t) in zip(lb.ks, lb.t):
@@ -132,4 +194,6 @@ def front_json(section):
     out = section.front.to_dict()
     out["others"] = {key: (wc if isinstance(wc, str) else wc.to_dict()) for key, wc in section.others}
     out["requirements"] = section.requirements.to_dict() if section.requirements is not None else None
+    out["recommendation"] = (recommend_from_front(section.front, section.requirements).to_dict()
+                             if section.requirements is not None else None)
     return out
