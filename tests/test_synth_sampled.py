@@ -414,3 +414,18 @@ def test_recommendation_follows_the_requirements(front_d1):
     assert not rec.met and "min_disk_margin = 0.35 cannot be met within ks_max = 3000" in rec.problems[0]
     rec = recommend_from_front(front_d1, Requirements(ks_max=1000.0))
     assert rec.point is None and "ks_max = 1000 V/rad cannot be met" in rec.problems[0]
+
+
+@pytest.mark.slow
+def test_export_uses_a_discrete_design_as_it_is(design_d1, tmp_path):
+    from derive.controllers import save_controller
+    from validate.deploy import discretize
+    path = tmp_path / "kd.json"
+    save_controller(path, design_d1.discrete, name="kd")
+    dc = discretize(str(path), TS)
+    assert dc.discrete.dt == TS
+    w = np.logspace(-2, 2, 30)
+    assert np.allclose(ct.frequency_response(dc.discrete, w).complex,
+                       ct.frequency_response(design_d1.discrete, w).complex)
+    with pytest.raises(InputError, match=r"discrete at dt = 0.01 s but Ts = 0.005 s was asked"):
+        discretize(str(path), 0.005)

@@ -56,8 +56,9 @@ __all__ = ["register", "export_controller", "load_controller_spec"]
 
 
 def load_controller_spec(spec):
-    """``name, K = load_controller_spec(spec)``: a controller spec as a continuous state space."""
-    return deploy.as_controller(spec)
+    """``name, K = load_controller_spec(spec)``: a controller spec as a state space (continuous, or
+    discrete with the file's ``"dt"``, exported as it is)."""
+    return deploy.as_controller(spec, allow_discrete=True)
 
 
 def register(subparsers):

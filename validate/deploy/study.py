@@ -136,8 +136,11 @@ class Float32Error(InputError):
 
 # --------------------------------------------------------------------------- inputs
 
-def as_controller(controller, name=None):
+def as_controller(controller, name=None, allow_discrete=False):
     """``name, K = as_controller(controller)``: a continuous SISO ``control.StateSpace``.
+
+    With ``allow_discrete=True`` a discrete controller (a controller file with
+    ``"dt"``) is returned as it is.
 
     Parameters
     ----------
@@ -160,9 +163,9 @@ def as_controller(controller, name=None):
                 f"cannot resolve controller spec {controller!r}: derive.controllers is not available"
             ) from exc
         loaded = load_controller(controller)
-        return as_controller(loaded.ss, name or getattr(loaded, "name", controller))
+        return as_controller(loaded.ss, name or getattr(loaded, "name", controller), allow_discrete)
     if hasattr(controller, "ss") and not isinstance(controller, (ct.StateSpace, ct.TransferFunction)):
-        return as_controller(controller.ss, name or getattr(controller, "name", None))
+        return as_controller(controller.ss, name or getattr(controller, "name", None), allow_discrete)
     if isinstance(controller, ct.TransferFunction):
         controller = ct.ss(controller)
     if not isinstance(controller, ct.StateSpace):
@@ -173,7 +176,8 @@ def as_controller(controller, name=None):
         raise SystemTypeError(
             f"expected a SISO controller (1 input, 1 output) but found {controller.ninputs} "
             f"input(s), {controller.noutputs} output(s)")
-    if controller.dt not in (0, None):
+    if controller.dt not in (0, None) and not (allow_discrete and isinstance(controller.dt, (int, float))
+                                               and not isinstance(controller.dt, bool) and controller.dt > 0):
         raise SystemTypeError(f"expected a continuous-time controller but found dt = {controller.dt}")
     mats = [np.asarray(m, float) for m in (controller.A, controller.B, controller.C, controller.D)]
     if not all(np.all(np.isfinite(m)) for m in mats):
@@ -239,7 +243,16 @@ def discretize(controller, ts=DEFAULT_TS, method="tustin", prewarp=None, name=No
     """
     ts = check_ts(ts)
     _check_method(method)
-    name, K = as_controller(controller, name)
+    name, K = as_controller(controller, name, allow_discrete=True)
+    if not K.isctime():
+        # a discrete design (controller file with "dt") is used as it is, at its own Ts; its
+        # continuous counterpart for the side-by-side checks is the exact Tustin preimage
+        if abs(float(K.dt) - ts) > 1e-12 * ts:
+            raise InputError(f"controller {name!r} is discrete at dt = {float(K.dt):g} s but Ts = {ts:g} s was "
+                             f"asked: a discrete design is exported at its own sampling time")
+        from validate.deploy.sampled_recovery import tustin_preimage
+        return DiscreteController(name=name, continuous=tustin_preimage(K), discrete=K, ts=ts, method=method,
+                                  prewarp=None)
     if prewarp is not None:
         if method != "tustin":
             raise InputError(f"prewarping applies to the Tustin method only but method is {method!r}")
