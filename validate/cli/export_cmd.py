@@ -134,7 +134,7 @@ def export_controller(spec, ts=deploy.DEFAULT_TS, method="tustin", prewarp=None,
         raise InputError(f"U_max must be positive and finite (V) but found {u_max!r}")
     tools = _pil.find_toolchain() if pil else None  # a missing tool fails before any work
     name, K = load_controller_spec(spec) if isinstance(spec, str) else deploy.as_controller(spec)
-    dc = deploy.discretize(K, ts, method, prewarp=prewarp, name=name)
+    dc = deploy.discretize(K, ts, method, prewarp=prewarp, name=name, allow_discrete=isinstance(spec, str))
     pil_result, given_delay = None, compute_delay
     if pil:
         pil_result, compute_delay = _processor_in_the_loop(dc, params, u_max, anti_windup, compute_delay, tools)

@@ -220,7 +220,7 @@ class DiscreteController:
         return np.linalg.eigvals(np.asarray(self.discrete.A, float))
 
 
-def discretize(controller, ts=DEFAULT_TS, method="tustin", prewarp=None, name=None):
+def discretize(controller, ts=DEFAULT_TS, method="tustin", prewarp=None, name=None, allow_discrete=None):
     """``Kd = discretize(K, ts=0.01, method="tustin", prewarp=None)``.
 
     Wraps :func:`control.sample_system` (which wraps
@@ -236,6 +236,10 @@ def discretize(controller, ts=DEFAULT_TS, method="tustin", prewarp=None, name=No
         Tustin only: frequency (rad/s) at which the discrete and continuous
         frequency responses agree exactly.  Must be below the Nyquist
         frequency pi/Ts.
+    allow_discrete : bool, optional
+        Accept a discrete controller (used as it is at its own dt, which must
+        equal ``ts``); by default only for a controller file or a loaded
+        :class:`derive.controllers.Controller`.
 
     Returns
     -------
@@ -243,9 +247,12 @@ def discretize(controller, ts=DEFAULT_TS, method="tustin", prewarp=None, name=No
     """
     ts = check_ts(ts)
     _check_method(method)
-    name, K = as_controller(controller, name, allow_discrete=True)
+    if allow_discrete is None:      # a controller file or a loaded Controller may be discrete ("dt")
+        allow_discrete = isinstance(controller, str) or (
+            hasattr(controller, "ss") and not isinstance(controller, (ct.StateSpace, ct.TransferFunction)))
+    name, K = as_controller(controller, name, allow_discrete=allow_discrete)
     if not K.isctime():
-        # a discrete design (controller file with "dt") is used as it is, at its own Ts; its
+        # a discrete design (a controller file with "dt") is used as it is, at its own Ts; its
         # continuous counterpart for the side-by-side checks is the exact Tustin preimage
         if abs(float(K.dt) - ts) > 1e-12 * ts:
             raise InputError(f"controller {name!r} is discrete at dt = {float(K.dt):g} s but Ts = {ts:g} s was "
