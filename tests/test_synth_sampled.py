@@ -175,8 +175,17 @@ def test_front_monotone_certified_and_within_budgets(front_d1):
 @pytest.mark.slow
 def test_front_not_dominated_by_other_designs(ps, ctx_d1, front_d1):
     from derive.controllers import PAPER_CONTROLLER_NAMES, paper_controller
+    from reduce import reduce as reduce_controller
+    from synth.api import synthesize
+    from synth.weights import default_weights
     others = {"fixed:2": FIXED2}
     others.update({f"paper:{n}": paper_controller(n).ss for n in PAPER_CONTROLLER_NAMES})
+    r15 = paper_controller("R15").ss
+    for method, order in (("balancmr", 4), ("bstmr", 5), ("ncfmr", 2), ("zhou", 2)):
+        others[f"reduced:{method}{order}"] = reduce_controller(r15, order, method=method)[0]
+    G = linear_plant(ps.nominal, "nominal").ss
+    for method in ("riccati", "youla"):
+        others[f"synth:{method}"] = synthesize(method, G, default_weights(ps), plant_name="nominal").controller
     for name, K in others.items():
         wc, _ = certify_sampled(K, ctx_d1, local_search=False, margins=False)
         if not wc.stable:
