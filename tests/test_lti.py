@@ -422,3 +422,16 @@ def test_stability_agrees_with_the_spectrum_of_random_loops(seed, n):
     evd = np.linalg.eigvals(Ad)
     assume(np.min(np.abs(np.abs(evd) - 1)) > 1e-6)
     assert is_stable(Ad, dt=0.01) == bool(np.all(np.abs(evd) < 1))
+
+
+def test_ss_zpk_of_a_discrete_system_factorises_its_z_transfer_function():
+    import control as ct
+    import numpy as np
+    from derive.lti import ss_zpk
+    Kd = ct.sample_system(ct.ss(ct.zpk([-0.1115, -6.093], [-16.73, 0.04253], -1581.5)), 0.01, "tustin")
+    zeros, poles, gain = ss_zpk(Kd)
+    z = np.exp(1j * np.linspace(0.01, 3.0, 7))
+    ref = np.array([complex(np.squeeze(Kd(zz))) for zz in z])
+    got = gain * np.prod(z[:, None] - zeros[None, :], axis=1) / np.prod(z[:, None] - poles[None, :], axis=1)
+    assert np.allclose(got, ref, rtol=1e-9)
+    assert np.allclose(np.sort(np.abs(poles)), np.sort(np.abs(np.linalg.eigvals(Kd.A))))

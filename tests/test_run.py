@@ -116,7 +116,9 @@ def test_run_cli_writes_report_atomically(tmp_path, capsys, cached_run):
     assert set(results["controllers"]) >= {"paper:R15", "paper:zhou2", "fixed:2", "synth:lmi"}
     md = (out / "report.md").read_text()
     figures = sorted(p.name for p in (out / "figures").glob("*.png"))
-    assert len(figures) == 9
+    assert len(figures) == 10 and "pareto_front.png" in figures
+    front = results["pareto_front"]
+    assert len(front["points"]) >= 8 and front["monotone"] and front["certified"]
     for name in figures:
         assert f"(figures/{name})" in md
     assert "## The paper's claims" in md

@@ -26,7 +26,10 @@ __all__ = ["ss_zpk"]
 
 
 def ss_zpk(sys, minimal_tol=None, what="ss_zpk"):
-    """``zeros, poles, gain = ss_zpk(sys, minimal_tol=None)`` of a SISO continuous-time state space.
+    """``zeros, poles, gain = ss_zpk(sys, minimal_tol=None)`` of a SISO state space.
+
+    Continuous or discrete time: the factorisation is of the rational function
+    itself (in s, or in z for a discrete system), so the same algebra applies.
 
     Parameters
     ----------
@@ -45,7 +48,7 @@ def ss_zpk(sys, minimal_tol=None, what="ss_zpk"):
     ----------
     Emami-Naeini & Van Dooren (1982).
     """
-    as_siso(sys, what)
+    as_siso(sys, what, time="any")
     if minimal_tol is not None and sys.nstates:
         sys = ct.minreal(sys, tol=minimal_tol, verbose=False)
     poles = np.linalg.eigvals(sys.A) if sys.nstates else np.zeros(0, dtype=complex)

@@ -32,14 +32,16 @@ evaluation (finite-difference gradients).  The program
                       log rho_i <= -eps Ts      (rho_i: spectral radius of loop i)
 
 is solved by SLSQP on a grid that is refined at the exact peak frequencies
-(SLICOT AB13DD through :func:`control.linfnorm`) between rounds.
+(:func:`derive.lti.hinf_norm`) between rounds.
 
 Certification (:func:`certify_sampled`) does not trust the design grid: the
 controller is re-sampled with :func:`control.sample_system`, every load case
 and every point of a dense grid of the load box (15 x 15 by default) is
-closed in state space, its poles computed, |S|, |T| evaluated on a dense
-unit-circle grid; the worst points are re-evaluated with AB13DD and a bounded
-local search over the continuous box starts from them.  The worst case
+closed in state space (:func:`derive.lti.closed_loop_matrix`), its stability
+decided by :func:`derive.lti.is_stable`, |S|, |T| evaluated on a dense
+unit-circle grid (:func:`derive.lti.freqresp`); the worst points are
+re-evaluated exactly (:func:`derive.lti.hinf_norm`) and a bounded local
+search over the continuous box starts from them.  The worst case
 reported is the largest of all these values.
 
 References
@@ -65,10 +67,12 @@ import scipy.signal
 
 from derive.errors import InfeasibleError, InputError
 
+from derive.lti import closed_loop_matrix, closed_loop_system, disk_margin, freqresp, hinf_norm, is_stable
+
 from synth.fixed.core import LOAD_BOX, _poly_eval, controller_ss, make_structure, theta_from_ss
 
 __all__ = ["METHODS", "SampledSpec", "sampled_spec", "discrete_plant", "discrete_controller",
-           "discrete_loop", "loop_spectral_radius", "discrete_hinf", "SampledContext",
+           "SampledContext",
            "WorstCase", "SampledDesign", "certify_sampled", "sampled_design", "lower_bounds",
            "LowerBounds", "box_point_parameters"]
 
@@ -214,76 +218,19 @@ def _controller_matrices(K, spec):
     return out
 
 
-def _loop_matrices(Ap, Bp, Cp, Ak, Bk, Ck, Dk):
-    """Closed loop r -> [e; u; y] (= [S; K S; T]) of U = K_d e, e = r - y, plant D = 0.
-
-    A = [[A_p - B_p D_k C_p, B_p C_k], [-B_k C_p, A_k]] (states: plant with delay, controller).
-    """
-    n, nk = Ap.shape[0], Ak.shape[0]
-    A = np.empty((n + nk, n + nk))
-    A[:n, :n] = Ap - Bp @ Dk @ Cp
-    A[:n, n:] = Bp @ Ck
-    A[n:, :n] = -Bk @ Cp
-    A[n:, n:] = Ak
-    B = np.empty((n + nk, 1))
-    B[:n] = Bp @ Dk
-    B[n:] = Bk
-    C = np.zeros((3, n + nk))
-    C[0, :n] = -Cp[0]
-    C[1, :n] = -(Dk @ Cp)[0]
-    C[1, n:] = Ck[0]
-    C[2, :n] = Cp[0]
-    D = np.array([[1.0], [float(Dk[0, 0])], [0.0]])
-    return A, B, C, D
+def _loop_A(plants_A, plants_B, plants_C, Km):
+    """State matrices of the discrete interconnections (batched over plants): derive.lti.closed_loop_matrix."""
+    Ak, Bk, Ck, Dk = Km
+    return closed_loop_matrix(plants_A, plants_B, plants_C, np.zeros(plants_C.shape[:-1] + (1,)), Ak, Bk, Ck, Dk)
 
 
-def discrete_loop(Gd, Kd):
-    """M = discrete_loop(Gd, Kd): the discrete interconnection r -> [S; KS; T] (dt = Ts).
-
-    States [plant (with delay), controller]; U = K_d (r - alpha).
-    """
-    A, B, C, D = _loop_matrices(*(np.asarray(M, float) for M in (Gd.A, Gd.B, Gd.C)),
-                                *(np.asarray(M, float) for M in (Kd.A, Kd.B, Kd.C, Kd.D)))
-    return ct.ss(A, B, C, D, dt=Gd.dt)
+def _plant_ss(p, ts):
+    return ct.ss(p.A, p.B, p.C, np.zeros((1, 1)), dt=ts)
 
 
-def loop_spectral_radius(Gd, Kd):
-    """rho = loop_spectral_radius(Gd, Kd): largest |z| of the discrete interconnection's poles."""
-    A = _loop_matrices(*(np.asarray(M, float) for M in (Gd.A, Gd.B, Gd.C)),
-                       *(np.asarray(M, float) for M in (Kd.A, Kd.B, Kd.C, Kd.D)))[0]
-    return float(np.max(np.abs(np.linalg.eigvals(A))))
-
-
-def _unit_circle_response(A, B, C, D, z):
-    """(outputs, k) responses of a SISO-input system at points z (batched solves)."""
-    n = A.shape[0]
-    M = z[:, None, None] * np.eye(n)[None] - A[None]
-    X = np.linalg.solve(M, np.broadcast_to(B, (z.size,) + B.shape))
-    return (C[None] @ X)[:, :, 0].T + D[:, :1]
-
-
-def discrete_hinf(sys, n_grid=2000):
-    """gamma, w_peak = discrete_hinf(sys): H-infinity norm of a stable discrete SISO-input system.
-
-    SLICOT AB13DD (:func:`control.linfnorm`) cross-checked against a dense
-    unit-circle grid (log-spaced up to pi/Ts); the larger value is returned
-    (a peak AB13DD missed is refined by a bounded scalar search).
-    """
-    ts = float(sys.dt)
-    g_ab, f_ab = (float(v) for v in ct.linfnorm(sys))
-    A, B, C, D = (np.asarray(M, float) for M in (sys.A, sys.B, sys.C, sys.D))
-    w = _dense_grid(ts, n_grid)
-    sig = np.linalg.norm(_unit_circle_response(A, B, C, D, np.exp(1j * w * ts)), axis=0)
-    k = int(np.argmax(sig))
-    if sig[k] <= g_ab * (1 + 1e-6):
-        return g_ab, f_ab
-    a, b = w[max(k - 1, 0)], w[min(k + 1, w.size - 1)]
-
-    def neg(x):
-        return -float(np.linalg.norm(_unit_circle_response(A, B, C, D, np.exp(1j * np.array([x]) * ts))))
-
-    r = scipy.optimize.minimize_scalar(neg, bounds=(a, b), method="bounded")
-    return (float(-r.fun), float(r.x)) if -r.fun > sig[k] else (float(sig[k]), float(w[k]))
+def _response(A, B, C, D, w, ts):
+    """SISO response(s) on the unit circle z = exp(j w Ts): derive.lti.freqresp (batched)."""
+    return freqresp((A, B, C, D), w, dt=ts)
 
 
 def _dense_grid(ts, n):
@@ -349,6 +296,7 @@ class SampledContext:
         self.dense_w = _dense_grid(spec.ts, n_dense)
         self.dense_w = self.dense_w[self.dense_w < top * (1 - 1e-9)]
         self._radii_cache = {}
+        self._stack_cache = {}
         self._dense_cache = {}
         self.lower_bounds = lower_bounds(parameter_set, spec)
         self._dense_G = self.dense_responses(self.cases + self.dense)
@@ -363,8 +311,7 @@ class SampledContext:
         return plant
 
     def _response(self, p, w):
-        z = np.exp(1j * np.asarray(w) * self.spec.ts)
-        return _unit_circle_response(p.A, p.B, p.C, np.zeros((1, 1)), z)[0]
+        return _response(p.A, p.B, p.C, np.zeros((1, 1)), w, self.spec.ts)
 
     def plant_at(self, m, h):
         """The discrete plant at box point (m, h)."""
@@ -387,11 +334,8 @@ class SampledContext:
             cols = [-K / y * zeta ** j for j in range(struct.order)]
             cols += [zeta ** j / y for j in range(struct.num_degree + 1)]
             return K, np.stack(cols, axis=1)
-        z = np.exp(1j * w * spec.ts)
-
         def resp(th):
-            Ak, Bk, Ck, Dk = _controller_matrices(controller_ss(th, struct, self.w0), spec)
-            return _unit_circle_response(Ak, Bk, Ck, Dk, z)[0]
+            return _response(*_controller_matrices(controller_ss(th, struct, self.w0), spec), w, spec.ts)
 
         K = resp(theta)
         cols = []
@@ -413,12 +357,19 @@ class SampledContext:
         if not all(np.all(np.isfinite(M)) for M in Kd):
             out = np.full(len(plants), np.inf)
         else:
-            A = np.array([_loop_matrices(p.A, p.B, p.C, *Kd)[0] for p in plants])
+            A = _loop_A(*self._stack(plants), Kd)
             out = np.max(np.abs(np.linalg.eigvals(A)), axis=1)
         if len(self._radii_cache) > 64:
             self._radii_cache.clear()
         self._radii_cache[key] = out
         return out
+
+    def _stack(self, plants):
+        key = tuple(p.name for p in plants)
+        hit = self._stack_cache.get(key)
+        if hit is None:
+            hit = self._stack_cache[key] = tuple(np.array([getattr(p, k) for p in plants]) for k in "ABC")
+        return hit
 
     def dense_responses(self, plants):
         """Unit-circle responses of ``plants`` on the dense certification grid (cached by name)."""
@@ -550,10 +501,10 @@ class WorstCase:
 
 
 def _exact_plant(p, Kd, ts):
-    M = ct.ss(*_loop_matrices(p.A, p.B, p.C, *(np.asarray(X, float) for X in (Kd.A, Kd.B, Kd.C, Kd.D))),
-              dt=ts)
-    s, fs = discrete_hinf(M[0, 0])
-    t, _ = discrete_hinf(M[2, 0])
+    """||S||inf (and where), ||T||inf of plant p's discrete loop, and the loop (outputs T, S, KS)."""
+    M = closed_loop_system(_plant_ss(p, ts), Kd)
+    s, fs = hinf_norm(M[1, 0])
+    t, _ = hinf_norm(M[0, 0])
     return s, fs, t, M
 
 
@@ -565,7 +516,7 @@ def certify_sampled(K, ctx, local_search=True, top=4, margins=True):
     load case and every dense box point is closed in state space; all poles
     must satisfy |z| < 1.  |S| and |T| are evaluated on the dense unit-circle
     grid for every point; the ``top`` worst points and every load case are
-    re-evaluated by AB13DD (:func:`discrete_hinf`), and from the worst box
+    re-evaluated exactly (:func:`derive.lti.hinf_norm`), and from the worst box
     points a bounded local search over the continuous box (Powell) looks for
     a larger ||S||inf (``local_search``).  ``margins``: python-control's disk
     margins on the worst plant (else NaN).  ``table``: tuple of (case, rho, S_inf, T_inf, KS_inf).
@@ -574,11 +525,10 @@ def certify_sampled(K, ctx, local_search=True, top=4, margins=True):
     Kd = discrete_controller(K, spec)
     Km = tuple(np.asarray(X, float) for X in (Kd.A, Kd.B, Kd.C, Kd.D))
     pts = ctx.cases + ctx.dense
-    rho = np.array([float(np.max(np.abs(np.linalg.eigvals(_loop_matrices(p.A, p.B, p.C, *Km)[0]))))
-                    for p in pts])
-    stable = bool(np.all(rho < 1.0 - 1e-12))
-    z = np.exp(1j * ctx.dense_w * spec.ts)
-    Kz = _unit_circle_response(*Km, z)[0]
+    Acl = _loop_A(*ctx._stack(pts), Km)
+    rho = np.max(np.abs(np.linalg.eigvals(Acl)), axis=1)
+    stable = bool(all(is_stable(A, spec.ts) for A in Acl))
+    Kz = _response(*Km, ctx.dense_w, spec.ts)
     L = ctx._dense_G * Kz[None, :]
     S = np.max(np.abs(1.0 / (1.0 + L)), axis=1)
     T = np.max(np.abs(L / (1.0 + L)), axis=1)
@@ -594,7 +544,7 @@ def certify_sampled(K, ctx, local_search=True, top=4, margins=True):
     exact = {}
     for i, p in enumerate(ctx.cases):
         s, fs, t, M = _exact_plant(p, Kd, spec.ts)
-        ks, _ = discrete_hinf(M[1, 0])
+        ks, _ = hinf_norm(M[2, 0])
         if i == 0:
             ks_nom = ks
         exact[i] = (s, fs, t)
@@ -624,8 +574,9 @@ def certify_sampled(K, ctx, local_search=True, top=4, margins=True):
             (m, h), n_eval = found
             n_points += n_eval
             p = ctx.plant_at(m, h)
-            r = float(np.max(np.abs(np.linalg.eigvals(_loop_matrices(p.A, p.B, p.C, *Km)[0]))))
-            if r >= 1.0 - 1e-12:
+            Ap = _loop_A(p.A, p.B, p.C, Km)
+            r = float(np.max(np.abs(np.linalg.eigvals(Ap))))
+            if not is_stable(Ap, spec.ts):
                 wc = WorstCase(math.inf, p.name, math.nan, math.inf, p.name, ks_nom, 0.0, 0.0, 0.0, r,
                                False, n_points, ctx.certify_grid)
                 return wc, tuple(table)
@@ -647,20 +598,18 @@ def _plant_by_name(ctx, name):
 
 
 def _disk_margins(p, Kd, ts, w):
-    """python-control's disk margins of L = G_d K_d on plant p: skew +1 (= 1/||S||inf) and skew 0."""
-    G = ct.ss(p.A, p.B, p.C, np.zeros((1, 1)), dt=ts)
-    L = ct.series(Kd, G)
+    """python-control's disk margin of skew +1 (= 1/||S||inf, on the grid w) and the exact balanced
+    disk margin (skew 0, :func:`derive.lti.disk_margin`) of L = G_d K_d on plant p."""
+    G = _plant_ss(p, ts)
     w = np.asarray(w)[np.asarray(w) < math.pi / ts][::3]
-    dm1 = float(ct.disk_margins(L, w, skew=1.0)[0])
-    dm0 = float(ct.disk_margins(L, w, skew=0.0)[0])
-    return dm1, dm0
+    dm1 = float(ct.disk_margins(ct.series(Kd, G), w, skew=1.0)[0])
+    return dm1, float(disk_margin(G, Kd, skew=0.0))
 
 
 def _box_local_search(ctx, Km, m0, h0):
     """Bounded Powell search for the largest grid ||S|| over the continuous box, from (m0, h0)."""
     (m_lo, m_hi), (h_lo, h_hi) = LOAD_BOX["load_mass"], LOAD_BOX["h_b"]
-    z = np.exp(1j * ctx.dense_w * ctx.spec.ts)
-    Kz = _unit_circle_response(*Km, z)[0]
+    Kz = _response(*Km, ctx.dense_w, ctx.spec.ts)
     count = [0]
 
     def neg_s(v):
@@ -668,9 +617,9 @@ def _box_local_search(ctx, Km, m0, h0):
         h = min(max(v[1], h_lo), h_hi)
         p = ctx.plant_at(m, h)
         count[0] += 1
-        if np.max(np.abs(np.linalg.eigvals(_loop_matrices(p.A, p.B, p.C, *Km)[0]))) >= 1.0:
+        if not is_stable(_loop_A(p.A, p.B, p.C, Km), ctx.spec.ts):
             return -1e6
-        L = _unit_circle_response(p.A, p.B, p.C, np.zeros((1, 1)), z)[0] * Kz
+        L = ctx._response(p, ctx.dense_w) * Kz
         return -float(np.max(np.abs(1.0 / (1.0 + L))))
 
     r = scipy.optimize.minimize(neg_s, [m0, h0], method="Powell",
@@ -714,8 +663,8 @@ class SampledDesign:
 
 
 def _plant_responses(plants, w, ts):
-    z = np.exp(1j * np.asarray(w) * ts)
-    return np.array([_unit_circle_response(p.A, p.B, p.C, np.zeros((1, 1)), z)[0] for p in plants])
+    A, B, C = (np.array([getattr(p, k) for p in plants]) for k in "ABC")
+    return _response(A, B, C, np.zeros((1, 1)), w, ts)
 
 
 def _rows(ctx, theta, w, G):
@@ -808,8 +757,8 @@ def _slsqp(ctx, theta0, w, ks_max, maxiter=150, band=math.log(4.0)):
 def _refine(ctx, theta, w):
     """Grid w plus the peak frequencies of |S| (every design plant) and |KS| (nominal).
 
-    Peaks from AB13DD (:func:`control.linfnorm`) and from the dense
-    unit-circle grid (AB13DD alone can miss a narrow peak), with neighbours.
+    Peaks from :func:`derive.lti.hinf_norm` and from the dense unit-circle
+    grid, with neighbours.
     """
     K = controller_ss(theta, ctx.struct, ctx.w0)
     Km = _controller_matrices(K, ctx.spec)
@@ -819,14 +768,12 @@ def _refine(ctx, theta, w):
     S = np.abs(1.0 / (1.0 + G * Kz[None, :]))
     KS = np.abs(Kz / (1.0 + G[0] * Kz))
     fs = list(ctx.dense_w[np.argmax(S, axis=1)]) + [float(ctx.dense_w[np.argmax(KS)])]
+    Kd = ct.ss(*Km, dt=ctx.spec.ts)
     for i, p in enumerate(ctx.design):
-        M = ct.ss(*_loop_matrices(p.A, p.B, p.C, *Km), dt=ctx.spec.ts)
-        try:
-            fs.append(float(ct.linfnorm(M[0, 0])[1]))
-            if i == 0:
-                fs.append(float(ct.linfnorm(M[1, 0])[1]))
-        except Exception:  # noqa: BLE001 - unstable loop: nothing to add
-            continue
+        M = closed_loop_system(_plant_ss(p, ctx.spec.ts), Kd)
+        fs.append(hinf_norm(M[1, 0])[1])           # S (0.0 when unstable: nothing to add)
+        if i == 0:
+            fs.append(hinf_norm(M[2, 0])[1])       # KS
     new = [w]
     for f in fs:
         if math.isfinite(f) and f > 0:

@@ -86,19 +86,21 @@ def sampled_result_to_json(d, parameter_set, case="nominal", front=None, lower=N
     """data = sampled_result_to_json(design, ps, case): the JSON document of a sampled design."""
     from derive.controllers import controller_to_dict
     from synth.analysis import parity_interlacing
-    from synth.fixed.sampled import _loop_matrices, discrete_plant, discrete_loop, discrete_hinf, lower_bounds
     from derive import linear_plant
+    from derive.lti import closed_loop_system, hinf_norm
+    from synth.fixed.sampled import discrete_plant, lower_bounds
 
     c = parameter_set.case(case)
     G = linear_plant(c.parameters, c.name).ss
     Gd = discrete_plant(G, d.spec)
     Kd = d.discrete
-    M = discrete_loop(Gd, Kd)
+    M = closed_loop_system(Gd, Kd)                 # outputs alpha (T), e (S), U (KS)
     poles = np.linalg.eigvals(np.asarray(M.A, float))
-    stable = bool(np.max(np.abs(poles)) < 1)
+    from derive.lti import is_stable
+    stable = is_stable(np.asarray(M.A, float), d.spec.ts)
     norms = None
     if stable:
-        norms = {"S": discrete_hinf(M[0, 0])[0], "KS": discrete_hinf(M[1, 0])[0], "T": discrete_hinf(M[2, 0])[0]}
+        norms = {"S": hinf_norm(M[1, 0])[0], "KS": hinf_norm(M[2, 0])[0], "T": hinf_norm(M[0, 0])[0]}
     lb = lower or lower_bounds(parameter_set, d.spec)
     wc = d.worst_case
     pip = parity_interlacing(G)

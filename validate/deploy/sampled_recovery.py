@@ -69,27 +69,23 @@ def tustin_preimage(Kd):
     """K = tustin_preimage(Kd): the continuous K(s) whose Tustin image at Kd.dt is Kd.
 
     Inverse of the bilinear map of :func:`control.sample_system` (``method='tustin'``,
-    no prewarp): with M = (A_d + I)^-1,
-    A = (2/Ts)(I - 2 M), B = (2/Ts) M B_d, C = 2 C_d M, D = D_d - C_d M B_d.
-    Needs no pole of K_d at z = -1.  Checked against ``control.sample_system``
-    in the tests.
+    no prewarp): :func:`derive.lti.bilinear_to_continuous` (z = (1 + sigma)/(1 - sigma))
+    with sigma = s Ts/2.  Needs no pole of K_d at z = -1.  Checked against
+    ``control.sample_system`` in the tests.
     """
     if not isinstance(Kd, ct.StateSpace) or Kd.isctime():
         raise SystemTypeError("tustin_preimage: expected a discrete control.StateSpace")
+    from derive.lti import bilinear_to_continuous
     ts = float(Kd.dt)
     Ad, Bd, Cd, Dd = (np.asarray(m, float) for m in (Kd.A, Kd.B, Kd.C, Kd.D))
     n = Ad.shape[0]
     if n == 0:
         return ct.ss([], [], [], Dd)
-    Ip = Ad + np.eye(n)
-    if np.linalg.cond(Ip) > 1e12:
+    if np.linalg.cond(Ad + np.eye(n)) > 1e12:
         raise InputError("tustin_preimage: the discrete controller has a pole at z = -1 (no Tustin preimage)")
-    M = np.linalg.inv(Ip)
-    A = (2.0 / ts) * (np.eye(n) - 2.0 * M)
-    B = (2.0 / ts) * M @ Bd
-    C = 2.0 * Cd @ M
-    D = Dd - Cd @ M @ Bd
-    return ct.ss(A, B, C, D)
+    # G_c(sigma) = K_d((1 + sigma)/(1 - sigma)); Tustin's z = (1 + s Ts/2)/(1 - s Ts/2): sigma = s Ts/2
+    A, B, C, D = bilinear_to_continuous(Ad, Bd, Cd, Dd)
+    return ct.ss((2.0 / ts) * A, (2.0 / ts) * B, C, D)
 
 
 def sampled_recovery_cases(Kd, delay=0, params=None, t_sim=30.0, horizon=3.0, intervals=60, progress=None):
