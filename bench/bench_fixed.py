@@ -81,13 +81,14 @@ def _pareto(a):
     t = time.perf_counter()
     d = sampled_design(SampledContext(ps, spec, order=a.order), 3000.0)
     t_one = time.perf_counter() - t
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     f = pareto_front(ps, order=a.order, spec=spec, ks_max=3000.0)
-    t_front = time.perf_counter() - t
+    t_front, c_front = time.perf_counter() - t, time.process_time() - c
     print(f"load average before/after: {os.getloadavg()}")
     print(f"one sampled design (order {a.order}, {spec.describe()}, ||KS|| <= 3000): {t_one:.2f} s, "
           f"worst ||S|| {d.worst_case.S_inf:.4f}")
-    print(f"front of {len(f.points)} points (context included): {t_front:.2f} s  (bar <= 20 s: "
+    print(f"front of {len(f.points)} points (context included): {t_front:.2f} s wall, {c_front:.2f} s CPU "
+          f"(bar <= 20 s: "
           f"{t_front <= 20}), monotone {f.monotone}, certified {f.certified}")
     for p in f.points:
         print(f"  budget {p.budget:8.1f}  ||KS|| {p.KS_inf:8.1f}  worst ||S|| {p.S_inf:.4f}"
