@@ -1,4 +1,4 @@
-"""Benchmark: cold symbolic derivation vs warm numeric regeneration (issue 2).
+"""Benchmark: cold symbolic derivation vs warm numeric regeneration.
 
 Target: warm regeneration of the numeric state space <= 1 ms per parameter
 set.  Prints the cold time, the warm time per set for 1,000 sets, and for

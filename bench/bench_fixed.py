@@ -1,4 +1,4 @@
-"""Benchmark of the fixed-structure search (issue: order-2 search <= 30 s on this machine).
+"""Benchmark of the fixed-structure search (target: order-2 search <= 30 s on this machine).
 
 Runs the order-2 "tf" search on the paper's parameter set with the default
 weights, once per approach (convex, local, convex+local), from the same seeds,

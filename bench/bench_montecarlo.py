@@ -37,7 +37,7 @@ from derive.casadi_model import dynamics_function
 from derive.controllers import load_controller
 from validate import montecarlo as mc
 from validate.engine import executor
-from validate.simulator import ClosedLoopSimulator, SensorNoise
+from validate.simulator import ClosedLoopSimulator, SensorModel
 
 TOL = {"I_f": 0.05, "T_m": 0.05, "T_e": 0.05, "R": 0.05, "h_b": 0.10}
 T_FINAL, TS, NOISE_DEG, TILT = 10.0, 0.01, 0.05, math.radians(2.0)
@@ -64,7 +64,7 @@ def _sim_chunk(mats, seed):
     if sim is None:
         sim = _SIM[mats] = ClosedLoopSimulator(ct.ss(*(np.array(m) for m in mats)), sampled=True, Ts=TS)
     x0 = np.tile([TILT, 0.0, 0.0], (BATCH, 1))
-    res = sim.simulate(x0, T_FINAL, noise=SensorNoise(NOISE_DEG, 0.0, seed), record_every=5)
+    res = sim.simulate(x0, T_FINAL, sensor=SensorModel(noise_std=math.radians(NOISE_DEG), seed=seed), record_every=5)
     return res.n_batch
 
 

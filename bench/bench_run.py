@@ -1,4 +1,4 @@
-"""Benchmark: `flywheel-bike run` end to end (issue 5 target: <= 60 s on this 2-core machine).
+"""Benchmark: `flywheel-bike run` end to end (target: <= 60 s on this 2-core machine).
 
 Runs the console command twice in a subprocess, into temporary directories:
 once with an empty cache of compiled simulators (a fresh machine) and once

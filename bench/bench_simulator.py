@@ -1,6 +1,6 @@
 """Benchmark: batch CasADi simulator vs scipy solve_ivp (LSODA) on the same saturated closed loop.
 
-Target (issue 5): >= 100x more trajectories per second than solve_ivp(LSODA,
+Target: >= 100x more trajectories per second than solve_ivp(LSODA,
 rtol=1e-8) at matched accuracy (final-state difference <= 1e-6 rad), on
 paper:R15, 10 s, initial tilt 2 deg, |U| <= 15 V, continuous controller.
 

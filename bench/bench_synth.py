@@ -2,7 +2,7 @@
 
     python3 bench/bench_synth.py [--repeat N]
 
-Targets (issue 3): LMI route <= 2 s, Youla route <= 1 s.  Prints, for every
+Targets: LMI route <= 2 s, Youla route <= 1 s.  Prints, for every
 route, the best wall time of N runs, the ratio to python-control's
 ``hinfsyn`` on the same generalised plant, the reported and re-checked
 gamma, and closed-loop stability.  python-control's own result is re-checked

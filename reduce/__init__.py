@@ -14,8 +14,8 @@ from .bstmr import bstmr
 from .ncfmr import generalized_stability_margin, left_coprime_factors, ncfmr
 from .zhou import frequency_domain_gramians, zhou
 from .zilouchian import zilouchian
-from .api import METHODS, reduce
+from .api import METHODS, reduce, run_reduce
 
 __all__ = ["ReductionResult", "StableSplit", "stabsep", "balancmr", "bstmr", "ncfmr",
            "generalized_stability_margin", "left_coprime_factors", "zhou",
-           "frequency_domain_gramians", "zilouchian", "METHODS", "reduce"]
+           "frequency_domain_gramians", "zilouchian", "METHODS", "reduce", "run_reduce"]

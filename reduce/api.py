@@ -1,8 +1,14 @@
-"""Common entry point: ``sys_r, res = reduce(sys, order, method="balancmr", **options)``."""
+"""Common entry point: ``sys_r, res = reduce(sys, order, method="balancmr", **options)``.
+
+:func:`run_reduce` does the same from a controller spec (file or ``paper:NAME``) with the
+input checks of ``flywheel-bike reduce``.
+"""
 
 from __future__ import annotations
 
-from derive.controllers import Controller
+import numpy as np
+
+from derive.controllers import Controller, load_controller
 from derive.errors import ReductionError
 
 from .balancmr import balancmr
@@ -11,7 +17,7 @@ from .ncfmr import ncfmr
 from .zhou import zhou
 from .zilouchian import zilouchian
 
-__all__ = ["METHODS", "reduce"]
+__all__ = ["METHODS", "reduce", "run_reduce"]
 
 #: name -> function(sys, order, **options) -> (StateSpace, ReductionResult)
 METHODS = {
@@ -57,3 +63,25 @@ def reduce(sys, order, method="balancmr", **options):
     if sys_r.nstates != res.order or res.order != order:  # pragma: no cover - internal invariant
         raise RuntimeError(f"{method}: produced order {sys_r.nstates} for order {order}")
     return sys_r, res
+
+
+def run_reduce(spec, method, order, **options):
+    """``K, K_r, res = run_reduce(spec, method, order, **options)`` with all input checks.
+
+    ``options`` (``eps``, ``imaginary_axis``, ``alpha``, ``beta``) that are None are
+    dropped; the others go to the method, which rejects those it does not take.
+    """
+    if method not in METHODS:
+        raise ReductionError(
+            f"--method: unknown reduction method {method!r}; expected one of {', '.join(METHODS)}")
+    try:
+        n = int(str(order), 10)
+    except ValueError:
+        raise ReductionError(f"--order: expected an integer but found {order!r}") from None
+    options = {k: v for k, v in options.items() if v is not None}
+    for key, val in options.items():
+        if isinstance(val, float) and not np.isfinite(val):
+            raise ReductionError(f"--{key.replace('_', '-')}: expected a finite number but found {val}")
+    K = load_controller(spec)
+    Kr, res = reduce(K.ss, n, method=method, **options)
+    return K, Kr, res

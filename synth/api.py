@@ -1,10 +1,10 @@
 """One entry point for the synthesis routes: ``res = synthesize(method, G, weights)``.
 
 :data:`METHODS` maps a route name to a callable ``(G, weights, plant_name=...) ->
-SynthesisResult``.  The three routes of this package are registered here;
-other routes (the fixed-structure search of :mod:`synth.fixed`) plug into the
-command line through :func:`validate.cli.synth_cmd.register_method` instead, because their
-inputs differ (a parameter set, not one plant).
+SynthesisResult``.  The three routes of this package are registered here; the
+fixed-structure search (:func:`synth.fixed.fixed_structure_search`) is called on its own,
+because its input differs (a parameter set, not one plant); on the command line it is
+``flywheel-bike synth --method fixed`` (:mod:`validate.cli.synth_fixed`).
 """
 
 from __future__ import annotations

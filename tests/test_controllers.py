@@ -46,7 +46,7 @@ def test_r15_double_pole_at_zero_and_unstable_pole():
     K = load_controller("paper:R15")
     poles = np.linalg.eigvals(K.ss.A)
     assert np.sum(np.abs(poles) == 0.0) == 2  # eq. (42): B(s) has no s^1, s^0 terms
-    # issue 4: one pole at about +0.79
+    # paper eq. (42): one pole at about +0.79
     rhp = poles[poles.real > 1e-9]
     assert len(rhp) == 1 and abs(rhp[0] - 0.7906) < 1e-3
     assert K.order == 15

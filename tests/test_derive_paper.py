@@ -8,6 +8,8 @@ from derive import load_parameters
 from derive.paper import COEFFICIENT_TOLERANCE, compare_with_paper
 from validate.cli import main
 
+from mismatch import claim, known_mismatch
+
 
 @pytest.fixture(scope="module")
 def comparison():
@@ -20,24 +22,30 @@ def test_case_reproduces(comparison, case):
     assert c.max_relative_error <= COEFFICIENT_TOLERANCE, c
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "eq. (38), Case 2 (2.9 kg at h_b = 0.16 m): derived -0.1044 s/(s^3 + 0.1231 s^2 - 34.12 s - 4.040) "
-    "vs printed -0.3735 s/(s^3 + 0.1352 s^2 - 61.37 s - 7.352), max relative coefficient error 72 %; "
-    "the printed one needs h_b = 0.050 m (residual 0.79 %)"))
+@known_mismatch("paper eq. (38), Case 2 (2.9 kg at h_b = 0.16 m): the printed plant does not follow from "
+                "the stated load; it needs h_b = 0.050 m (test_fits_explain_the_mismatches)")
 def test_case2_reproduces(comparison):
-    assert comparison["case2"].max_relative_error <= COEFFICIENT_TOLERANCE
+    c = comparison["case2"]
+    assert c.derived_num[0] == pytest.approx(-0.1044, abs=5e-5)                       # ours
+    assert c.derived_den[1:] == pytest.approx((0.1231, -34.12, -4.040), rel=5e-4)
+    assert c.printed_num[0] == -0.3735 and c.printed_den[1:] == (0.1352, -61.37, -7.352)  # paper eq. (38)
+    assert c.max_relative_error == pytest.approx(0.72, abs=5e-3)
+    claim(c.max_relative_error <= COEFFICIENT_TOLERANCE, "eq. (38) reproduces")
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "eq. (40), Case 4 (10 kg at h_b = 0.12 m): derived -0.1163 s/(s^3 + 0.1236 s^2 - 42.44 s - 5.025) "
-    "vs printed -0.1774 s/(s^3 + 0.1264 s^2 - 64.72 s - 7.663), max relative coefficient error 34 %; "
-    "the printed one needs I_b = 0.0323 kg m^2 instead of m_b h_b^2 = 0.288 (residual 0.012 %)"))
+@known_mismatch("paper eq. (40), Case 4 (10 kg at h_b = 0.12 m): the printed plant does not follow from "
+                "the stated load; it needs I_b far below m_b h_b^2 (test_fits_explain_the_mismatches)")
 def test_case4_reproduces(comparison):
-    assert comparison["case4"].max_relative_error <= COEFFICIENT_TOLERANCE
+    c = comparison["case4"]
+    assert c.derived_num[0] == pytest.approx(-0.1163, abs=5e-5)                       # ours
+    assert c.derived_den[1:] == pytest.approx((0.1236, -42.44, -5.025), rel=5e-4)
+    assert c.printed_num[0] == -0.1774 and c.printed_den[1:] == (0.1264, -64.72, -7.663)  # paper eq. (40)
+    assert c.max_relative_error == pytest.approx(0.34, abs=5e-3)
+    claim(c.max_relative_error <= COEFFICIENT_TOLERANCE, "eq. (40) reproduces")
 
 
 def test_fits_reproduce_the_printed_cases(comparison):
-    """The fits are what the xfail reasons quote; each fitted model is re-derived and re-checked."""
+    """The fits that explain the two mismatches; each fitted model is re-derived and re-checked."""
     c2, c4 = comparison["case2"].fit, comparison["case4"].fit
     assert c2.height_only_h_b == pytest.approx(0.050, abs=5e-4)
     assert c2.height_only_residual < 0.01

@@ -183,6 +183,7 @@ def controllers(draw):
     return K, n
 
 
+@pytest.mark.slow
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(controllers(), st.sampled_from(deploy.METHODS))
 def test_sections_reproduce_random_controllers_and_float32_moves_poles_little(sample, method):
@@ -266,7 +267,7 @@ def test_generated_c_matches_python_float32_simulation_with_saturation(tmp_path,
     tilt = np.concatenate([2e-4 * rng.standard_normal(300), 0.02 * rng.standard_normal(700)])
     u_c = _run_c(lib, tilt)
     u_py, _ = deploy.simulate_float32(real, tilt)
-    assert np.max(np.abs(u_c.astype(float) - u_py.astype(float))) <= 1e-4  # V, issue 7
+    assert np.max(np.abs(u_c.astype(float) - u_py.astype(float))) <= 1e-4  # V: the C and its Python emulation agree
     assert np.max(np.abs(u_c)) == pytest.approx(15.0)  # saturation is exercised
     assert np.any(np.abs(u_c) < 14.0)                  # ... and the linear range too
     # reset brings back the response from zero state; a NaN tilt gives 0 V and leaves the state alone
@@ -358,6 +359,13 @@ def test_write_c_writes_both_or_neither(tmp_path, ncfmr2, monkeypatch):
 
 # ---------------------------------------------------------------- CLI
 
+@pytest.mark.parametrize("flag", ["--ts", "--Ts"])
+def test_cli_export_sampling_time_flag_and_its_alias(tmp_path, capsys, flag):
+    status = main(["export", "--controller", "paper:ncfmr2", flag, "0.005", "--out", str(tmp_path), "--json"])
+    report = json.loads(capsys.readouterr().out)
+    assert status == 0 and report["ts"] == 0.005   # plain Tustin at 5 ms is stable on every case
+
+
 def test_cli_export_json_writes_both_files(tmp_path, capsys):
     status = main(["export", "--controller", "paper:ncfmr2", "--prewarp", "150", "--out", str(tmp_path),
                    "--json"])
@@ -427,6 +435,7 @@ def test_cli_allow_unstable_exports_with_a_warning(tmp_path, capsys):
     assert issubclass(deploy.SamplingError, FlywheelBikeError)
 
 
+@pytest.mark.slow
 def test_cli_export_simulate_reports_continuous_and_sampled_side_by_side(tmp_path, capsys):
     status = main(["export", "--controller", "paper:ncfmr2", "--prewarp", "150", "--out", str(tmp_path),
                    "--simulate", "3", "--json"])

@@ -28,7 +28,7 @@ from validate.closed_loop import analyze_closed_loop
 from validate.deploy import sampled_plant
 from validate.engine import check_scheduler
 from validate.recoverable import recoverable_tilt
-from validate.simulator import ClosedLoopSimulator, SensorNoise
+from validate.simulator import ClosedLoopSimulator, SensorModel
 
 BAR_TOLERANCES = {"I_f": 0.05, "T_m": 0.05, "T_e": 0.05, "R": 0.05, "h_b": 0.10}
 
@@ -201,9 +201,10 @@ def test_sensitivity_and_nearest_failures_on_a_synthetic_study():
 def test_per_trajectory_bias_shifts_the_measurement(ncfmr2):
     sim = ClosedLoopSimulator(ncfmr2, sampled=True)
     x0 = np.tile([math.radians(1.0), 0, 0], (3, 1))
-    a = sim.simulate(x0, 2.0, noise=SensorNoise(0.05, 0.0, 3), bias_deg=[0.0, 0.2, 0.0])
-    b = sim.simulate(x0, 2.0, noise=SensorNoise(0.05, 0.2, 3))
-    c = sim.simulate(x0, 2.0, noise=SensorNoise(0.05, 0.0, 3))
+    noise = math.radians(0.05)
+    a = sim.simulate(x0, 2.0, sensor=SensorModel(noise_std=noise, seed=3), bias=np.radians([0.0, 0.2, 0.0]))
+    b = sim.simulate(x0, 2.0, sensor=SensorModel(noise_std=noise, bias=math.radians(0.2), seed=3))
+    c = sim.simulate(x0, 2.0, sensor=SensorModel(noise_std=noise, seed=3))
     np.testing.assert_array_equal(a.alpha[1], b.alpha[1])      # same noise, same bias
     np.testing.assert_array_equal(a.alpha[[0, 2]], c.alpha[[0, 2]])
     assert np.max(np.abs(a.alpha[1] - c.alpha[1])) > 1e-4

@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 from derive.controllers import load_controller, save_controller
 from derive.params import load_parameters
 from validate import deploy
+from validate.simulator import BOARD_SENSOR
 from validate.cli import main
 from validate.deploy import pil
 
@@ -123,7 +124,7 @@ def test_replay_reproduces_the_sampled_closed_loop(ncfmr2_real, params):
     assert tilt.dtype == np.float32 and tilt.size == 200
     assert abs(float(tilt[0]) - math.radians(2.0)) < math.radians(0.3)  # the 2 deg start, with sensor noise
     u, _ = deploy.simulate_float32(ncfmr2_real, tilt)
-    q = 15.0 / deploy.SensorModel().pwm_levels
+    q = 15.0 / BOARD_SENSOR.pwm_levels
     np.testing.assert_array_equal(np.clip(np.round(u.astype(float) / q) * q, -15, 15), run.u[:200])
 
 

@@ -2,7 +2,7 @@
 
 A row is reproduced when our controller's frequency response is within what
 the printed 4-digit rounding of R15 can explain (see reduce.paper_tables).
-Rows that do not reproduce are pinned with strict xfail stating both numbers.
+Rows that do not reproduce are pinned as known mismatches with their measured numbers asserted.
 """
 
 import numpy as np
@@ -10,32 +10,49 @@ import pytest
 
 from reduce.paper_tables import PAPER_ROWS, compare_with_paper
 
+from mismatch import claim, known_mismatch
+
 
 def row(name):
     return {r.row: r for r in compare_with_paper()}[name]
 
 
+#: Rows that do not reproduce, with what we measure: relative response difference (grid
+#: 1e-2..1e3 rad/s), the spread that the printed rounding of R15 explains, the closest printed
+#: row, and the poles off s = 0 (ours, and printed in the paper's table).
 NOT_REPRODUCED = {
-    "balancmr4": "Table 2 row 1: max relative response difference 0.135 (grid 1e-2..1e3 rad/s) against a "
-                 "rounding spread of 0.028; stable pole -200.56 (ours) vs -200.69 (printed)",
-    "bstmr4": "Table 2 row 2: relative difference 3.11 vs rounding spread 0.009; stable pole -203.71 (ours) "
-              "vs -200.29 (printed); our bstmr4 is closest to the printed bstmr5 row (0.35)",
-    "balancmr5": "Table 3 row 1: relative difference 0.47 vs rounding spread 0.009; stable poles "
-                 "-199.96, -11.59 (ours) vs -200.11, -8.58 (printed); our balancmr5 matches the printed "
-                 "bstmr5 row instead (0.0037)",
-    "zhou2": "Table 4 row 1: relative difference 4.5e3; ours keeps R15's double pole at 0 (poles 0, 0), "
-             "the printed row is stable (poles -200.01, -4.49)",
-    "zilouchian2": "Table 4 row 3: relative difference 1.6e3; ours keeps R15's double pole at 0 (poles 0, 0), "
-                   "the printed row has poles -200.09, +0.791 (the double pole at 0 dropped)",
+    "balancmr4": dict(table="Table 2 row 1", distance=0.135, spread=0.0283, closest="balancmr4",
+                      ours=[-200.56, 0.7906], printed=[-200.69, 0.7908]),
+    "bstmr4": dict(table="Table 2 row 2", distance=3.11, spread=0.00906, closest="bstmr5",
+                   ours=[-203.71, 0.7906], printed=[-200.29, 0.7908]),
+    "balancmr5": dict(table="Table 3 row 1", distance=0.470, spread=0.00894, closest="bstmr5",
+                      ours=[-199.96, -11.59, 0.7906], printed=[-200.11, -8.58, 0.7904]),
+    "zhou2": dict(table="Table 4 row 1", distance=4549.0, spread=0.0006, closest="bstmr5",
+                  ours=[], printed=[-200.01, -4.49]),
+    "zilouchian2": dict(table="Table 4 row 3", distance=1572.0, spread=0.0006, closest="bstmr5",
+                        ours=[], printed=[-200.09, 0.791]),
 }
 
 
+def _off_origin(poles):
+    return sorted(p.real for p in poles if abs(p) > 1e-6)
+
+
 @pytest.mark.parametrize("name", [
-    pytest.param(r[0], marks=pytest.mark.xfail(strict=True, reason=NOT_REPRODUCED[r[0]]))
+    pytest.param(r[0], marks=known_mismatch(f"{NOT_REPRODUCED[r[0]]['table']}: our reduction of R15 by the "
+                                            "same method and order is not the printed row"))
     if r[0] in NOT_REPRODUCED else r[0] for r in PAPER_ROWS])
 def test_row_reproduces(name):
     r = row(name)
-    assert r.reproduced, (r.rel_distance, r.rounding_spread)
+    if name in NOT_REPRODUCED:
+        m = NOT_REPRODUCED[name]
+        assert r.rel_distance == pytest.approx(m["distance"], rel=5e-3)
+        assert r.rounding_spread == pytest.approx(m["spread"], rel=0.02, abs=5e-5)
+        assert r.closest_row == m["closest"]
+        assert _off_origin(r.ours_poles) == pytest.approx(m["ours"], abs=0.01)
+        assert _off_origin(r.paper_poles) == pytest.approx(m["printed"], abs=0.01)
+    claim(r.reproduced, f"{name}: relative difference {r.rel_distance:.3g} within the rounding spread "
+                        f"{r.rounding_spread:.3g}")
 
 
 def test_reproduced_rows_match_poles_and_zeros():

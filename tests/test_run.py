@@ -1,7 +1,7 @@
 """``flywheel-bike run``: the whole pipeline, its report, the claims ledger, atomic output.
 
-The pipeline runs once per test session (module fixture, about two minutes);
-the CLI tests reuse its result.
+The pipeline runs once per test session (``pipeline_report`` in conftest.py, about two
+minutes); the CLI tests reuse its result.
 """
 
 import json
@@ -12,20 +12,22 @@ import pytest
 import validate.cli.run_cmd as run_cli
 from derive import linear_plant, load_parameters
 from derive.controllers import controller_from_dict
-from validate.report.claims import CONFIRMED, PARTLY, REFUTED, evaluate_claims
+from validate.report.claims import CONFIRMED, PARTLY, REFUTED
 from validate.cli import main
-from validate.report.pipeline import run_pipeline
 from validate.report.writer import results_dict, write_run_outputs
 
 
-@pytest.fixture(scope="module")
-def report():
-    return run_pipeline(load_parameters(), progress=None)
+pytestmark = pytest.mark.slow
 
 
-@pytest.fixture(scope="module")
-def claims(report):
-    return {c.number: c for c in evaluate_claims(report)}
+@pytest.fixture()
+def report(pipeline_report):
+    return pipeline_report
+
+
+@pytest.fixture()
+def claims(pipeline_claims):
+    return pipeline_claims
 
 
 @pytest.fixture()
@@ -72,7 +74,7 @@ def test_claims_ledger_verdicts(claims):
 
 
 def test_deployment_of_fixed2_at_10ms(report):
-    """Issue 7: the exported 2nd-order controller keeps every load case upright from 2 deg, sampled at 10 ms."""
+    """The exported 2nd-order controller keeps every load case upright from 2 deg, sampled at 10 ms."""
     study = dict(report.deployment)["fixed:2"]
     assert study.sampling.all_stable
     assert not study.float32.problems
@@ -91,13 +93,13 @@ def test_fixed_order2_is_the_best_stable_second_order_design(report):
     assert fixed2.min_recovery_fraction() > ncfmr2.min_recovery_fraction()
 
 
-def test_issue6_targets_are_reported_with_numbers(report):
-    """The two unmet targets are pinned (strict xfail, both numbers) in tests/test_synth_fixed.py."""
+def test_fixed_targets_are_reported_with_numbers(report):
+    """The two unmet targets are pinned (known mismatches, measured values asserted) in tests/test_synth_fixed.py."""
     rows = report.fixed_targets(2)
     assert len(rows) == 4 and all(bar and measured for _, bar, measured, _ in rows)
 
 
-def test_issue6_met_targets(report):
+def test_fixed_met_targets(report):
     targets = {t: ok for t, _, _, ok in report.fixed_targets(2)}
     assert targets["strictly stable on all five plants and the load box"]
     assert targets["recoverable tilt >= 95 % of the physical limit on every case"]
@@ -126,6 +128,8 @@ def test_run_cli_writes_report_atomically(tmp_path, capsys, cached_run):
 def test_interrupted_run_leaves_the_previous_results(tmp_path, report, monkeypatch):
     import validate.report.writer as rep
 
+    # the figures are checked by test_run_cli_writes_report_atomically; here only the atomic replace
+    monkeypatch.setattr(rep, "_figures", lambda report, fig_dir, workers=None: [])
     out = tmp_path / "report"
     write_run_outputs(report, (), out)
     before = (out / "results.json").read_text()

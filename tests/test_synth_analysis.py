@@ -69,7 +69,7 @@ def test_strongly_stabilizable_examples():
     assert pip.strongly_stabilizable
 
 
-def test_effort_minimum_matches_issue_and_independent_formula(nominal):
+def test_effort_minimum_matches_the_stated_value_and_an_independent_formula(nominal):
     lim = performance_limits(nominal)
     p = lim.unstable_poles[0].real
     # independent: G_s = G (s - p)/(s + p) as a minimal realisation, evaluated at s = p
@@ -78,7 +78,7 @@ def test_effort_minimum_matches_issue_and_independent_formula(nominal):
     assert np.all(np.linalg.eigvals(Gs.A).real < 0)
     g_p = complex(Gs(p))
     assert lim.effort_min == pytest.approx(1 / abs(g_p), rel=1e-6)
-    assert 850 < lim.effort_min < 870  # issue 3: "about 860 V/rad for the nominal plant"
+    assert 850 < lim.effort_min < 870  # 1/|G_s(p)| = 860.8 V/rad on the nominal plant (Skogestad & Postlethwaite sec. 5.10)
 
 
 def test_effort_bound_holds_for_stabilizing_controllers(nominal):

@@ -29,6 +29,12 @@ from synth.fixed.core import (controller_ss, design_plant_set, frequency_data,
                               grid_objective, make_structure, theta_from_ss)
 from synth.fixed.seeds import closed_loop_abscissas, stabilising_seeds
 from synth.weights import default_weights, weighted_objective
+from synth.report import fixed_synth_report
+from validate.cli import synth_fixed as synth_fixed_cli
+
+from mismatch import claim, known_mismatch
+
+pytestmark = pytest.mark.slow
 
 warnings.filterwarnings("ignore", category=FutureWarning)
 
@@ -189,7 +195,7 @@ def test_search_is_deterministic(ps, weights):
 
 def test_json_schema(res2):
     from derive.io import dumps_json
-    data = json.loads(dumps_json(fixed.result_to_json(res2)))
+    data = json.loads(dumps_json(fixed_synth_report(res2)))
     for key in ("method", "gamma", "gamma_checked", "order", "closed_loop_stable", "controller",
                 "worst_case_gamma", "worst_case_plant"):
         assert key in data
@@ -222,11 +228,11 @@ def test_bad_weights_and_parameter_set(ps):
 
 def test_cli_handler_rejects_bad_order():
     p = argparse.ArgumentParser()
-    fixed.add_fixed_arguments(p)
+    synth_fixed_cli.add_fixed_arguments(p)
     args = p.parse_args(["--order", "5"])
     args.json = True
     with pytest.raises(InputError, match="order"):
-        fixed.synth_fixed(args)
+        synth_fixed_cli.synth_fixed(args)
 
 
 @pytest.mark.parametrize("structure, order", [("tf", 1), ("pd", 2), ("tf", 3)])
@@ -250,10 +256,10 @@ def test_other_structures_are_certified_independently(ps, weights, plants, struc
 
 def test_cli_handler_prints_only_json(capsys):
     p = argparse.ArgumentParser()
-    fixed.add_fixed_arguments(p)
+    synth_fixed_cli.add_fixed_arguments(p)
     args = p.parse_args(["--order", "3", "--approach", "local"])
     args.json = True
-    assert fixed.synth_fixed(args) == 0
+    assert synth_fixed_cli.synth_fixed(args) == 0
     out = capsys.readouterr().out
     data = json.loads(out)
     assert data["method"] == "fixed" and data["order"] == 3
@@ -261,19 +267,32 @@ def test_cli_handler_prints_only_json(capsys):
                                                          ("nominal", "case1", "case2", "case3", "case4")))
 
 
-@pytest.mark.xfail(strict=True, reason="issue target not met with the default weights: order-2 worst-case "
-                   "gamma 2.167 (case4) > 1.05 x max per-case full-order optimum = 1.05 x 1.153 = 1.210; "
-                   "binding term |W_KS(inf) K(inf)| = 1.33e-3 x 1581 V/rad at high frequency")
+#: The order-2 design targets of the fixed-structure search (README, fixed-structure section):
+#: worst-case gamma within 5 % of the largest per-case full-order optimum, and nominal
+#: ||KS||inf within twice the minimal-effort bound 1/|G_s(p)| (Skogestad & Postlethwaite, sec. 5.10).
+GAMMA_TARGET_RATIO = 1.05
+EFFORT_TARGET_RATIO = 2.0
+
+
+@known_mismatch("order-2 gamma target not met with the default weights: the binding term is "
+                "|W_KS(inf) K(inf)| at high frequency")
 def test_order2_target_worst_case_gamma_within_5_percent_of_per_plant_optima(ps, weights, res2):
-    bar = 1.05 * max(o.gamma for o in fixed.plant_optima(ps, weights))
-    assert res2.worst_case_gamma <= bar
+    best = max(o.gamma for o in fixed.plant_optima(ps, weights))
+    assert res2.worst_case_plant == "case4"
+    assert res2.worst_case_gamma == pytest.approx(2.167, rel=2e-3)
+    assert best == pytest.approx(1.153, rel=2e-3)
+    assert abs(weights.W_KS.frequency_response([1e9]).complex.ravel()[0]) == pytest.approx(1.333e-3, rel=1e-3)
+    assert abs(float(np.asarray(res2.controller.D)[0, 0])) == pytest.approx(1581, rel=2e-3)   # V/rad
+    claim(res2.worst_case_gamma <= GAMMA_TARGET_RATIO * best, "order-2 gamma target met")
 
 
-@pytest.mark.xfail(strict=True, reason="issue target not met: order-2 ||KS||inf on the nominal plant "
-                   "2761 V/rad > 2 x minimal-effort bound 2 x 860.8 = 1721.7 V/rad (|K(inf)| = 1581 V/rad "
-                   "alone; the default W_KS allows 7500 V/rad at mid frequency)")
+@known_mismatch("order-2 effort target not met with the default weights: most of ||KS||inf is the "
+                "feedthrough |K(inf)| (the default W_KS allows 7500 V/rad at mid frequency)")
 def test_order2_target_effort_within_twice_the_minimal_bound(res2):
-    assert res2.ks_norm_nominal <= 2 * res2.minimal_effort_bound
+    assert res2.ks_norm_nominal == pytest.approx(2761, rel=2e-3)          # V/rad
+    assert res2.minimal_effort_bound == pytest.approx(860.8, rel=1e-3)    # 1/|G_s(p)|, V/rad
+    assert abs(float(np.asarray(res2.controller.D)[0, 0])) == pytest.approx(1581, rel=2e-3)   # |K(inf)|, V/rad
+    claim(res2.ks_norm_nominal <= EFFORT_TARGET_RATIO * res2.minimal_effort_bound, "order-2 effort target met")
 
 
 @settings(max_examples=30, deadline=None)

@@ -38,7 +38,7 @@ def _architecture_poles(G, K):
 
 
 def test_lmi_and_riccati_optima_agree_within_one_percent(riccati, lmi):
-    # issue 3: LMI gamma and Riccati gamma agree within 1 % relative on the same generalised plant
+    # LMI gamma and Riccati gamma agree within 1 % relative on the same generalised plant
     assert abs(lmi.gamma_opt - riccati.gamma_opt) <= 0.01 * riccati.gamma_opt
     # the Riccati optimum is verified (a controller achieving it exists), the LMI one is an SDP optimum
     # that cannot be below it by more than the solver accuracy
@@ -49,7 +49,7 @@ def test_lmi_and_riccati_optima_agree_within_one_percent(riccati, lmi):
 def test_reported_gamma_matches_recomputed_norm(route, request, problem):
     res = request.getfixturevalue(route)
     assert res.closed_loop_stable
-    # within 1 % of what the method reports (issue 3), and never above it
+    # within 1 % of what the method reports, and never above it
     assert abs(res.gamma_checked - res.gamma) <= 0.01 * res.gamma
     assert res.gamma_checked <= res.gamma * (1 + 1e-6)
     # independent recomputation: python-control LFT + frequency grid lower bound

@@ -15,6 +15,8 @@ from derive.lti import closed_loop_poles, hinf_norm
 from synth.weights import default_weights
 from synth.youla import synthesize_youla
 
+from mismatch import claim, known_mismatch
+
 FAST = settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
@@ -136,7 +138,7 @@ def test_youla_plain_sensitivity_design(plant, youla_plain):
     res = youla_plain
     assert res.closed_loop_stable
     assert np.all(closed_loop_poles(G, res.controller).real < 0)
-    # the design's sensitivity level equals the closed loop's (issue 3), within the roll-off tolerance
+    # the design's sensitivity level equals the closed loop's, within the roll-off tolerance
     S = ct.feedback(ct.ss([], [], [], [[1.0]]), G * res.controller)
     assert hinf_norm(S)[0] == pytest.approx(res.gamma_checked, rel=1e-9)
     assert abs(res.gamma_checked - res.gamma) <= 0.01 * res.gamma
@@ -164,25 +166,27 @@ def test_youla_order_compared_with_paper_R15(plant, youla_plain):
     assert cmp.design_sensitivity_peak < cmp.paper_sensitivity_peak
 
 
-@pytest.mark.xfail(strict=True, reason="paper section 3.1/eq. (30): R(s) of eqs. (41)-(42) is presented as the "
-                   "minimum-sensitivity controller, but its loop has max|S(jw)| = 1.161 on 1e-4..1e4 rad/s "
-                   "while ||S||inf >= 1 is the bound and the Youla/Nevanlinna-Pick design reaches 1.004")
+@known_mismatch("paper section 3.1/eq. (30): R(s) of eqs. (41)-(42) is presented as the minimum-sensitivity "
+                "controller, but its loop's sensitivity peak is well above the Youla/Nevanlinna-Pick design's")
 def test_paper_R15_attains_minimal_sensitivity(plant, youla_plain):
     from synth.youla import compare_with_paper
     G, W = plant
     cmp = compare_with_paper(G, youla_plain, "R15")
-    assert cmp.paper_sensitivity_peak <= 1.01
+    assert cmp.paper_sensitivity_peak == pytest.approx(1.161, abs=5e-4)   # max|S(jw)|, 1e-4..1e4 rad/s
+    assert cmp.design_sensitivity_peak == pytest.approx(1.004, abs=5e-4)  # ||S||inf >= 1 is the bound
+    claim(cmp.paper_sensitivity_peak <= 1.01, "R15 attains the minimal sensitivity")
 
 
-@pytest.mark.xfail(strict=True, reason="paper eqs. (41)-(42): R(s) has a double pole at s = 0 (B(s) has no "
-                   "s^1, s^0 terms); with the plant zero at s = 0 the loop keeps a closed-loop pole at "
-                   "s ~ -3e-15, i.e. not asymptotically stable, while the Youla design has spectral "
-                   "abscissa -0.118")
-def test_paper_R15_closed_loop_is_asymptotically_stable(plant):
+@known_mismatch("paper eqs. (41)-(42): R(s) has a double pole at s = 0 (B(s) has no s^1, s^0 terms); with "
+                "the plant zero at s = 0 the loop keeps a closed-loop pole at s = 0 (to rounding): not "
+                "asymptotically stable")
+def test_paper_R15_closed_loop_is_asymptotically_stable(plant, youla_plain):
     from derive.controllers import paper_controller
     G, W = plant
     poles = closed_loop_poles(G, paper_controller("R15").ss)
-    assert np.max(poles.real) < -1e-6
+    assert abs(np.max(poles.real)) < 1e-13                                  # measured -2.8e-15
+    assert youla_plain.spectral_abscissa == pytest.approx(-0.118, abs=5e-4)  # the Youla design's
+    claim(np.max(poles.real) < -1e-6, "R15's closed loop is asymptotically stable")
 
 
 def test_youla_weighted_sensitivity(plant):

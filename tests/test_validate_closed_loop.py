@@ -6,13 +6,15 @@ import control as ct
 import numpy as np
 import pytest
 import scipy.linalg as sla
-from hypothesis import given, settings, strategies as st, example
+from hypothesis import assume, example, given, reject, settings, strategies as st
 
 import derive
 from derive.controllers import load_controller
 from derive.errors import SystemTypeError
 from derive.lti import closed_loop_poles, closed_loop_system, loop_margins
 from validate.closed_loop import analyze_cases, analyze_closed_loop
+
+from mismatch import claim, known_mismatch
 
 
 def observer_controller(plant, state_poles, observer_poles):
@@ -117,12 +119,15 @@ def test_paper_ncfmr2_stabilises_all_cases():
     assert all(r.stable for r in analyze_cases(load_controller("paper:ncfmr2").ss))
 
 
-@pytest.mark.xfail(strict=True, reason="paper eqs. (41)-(42) claim R(s) stabilises all loads, but the "
-                   "interconnection keeps a hidden pole at s = 0 (|Re| < 1e-13; R's double pole at 0, one "
-                   "cancelled by the plant zero): marginal, not asymptotically stable")
+@known_mismatch("paper eqs. (41)-(42) claim R(s) stabilises all loads, but the interconnection keeps a "
+                "hidden pole at s = 0 (R's double pole at 0, one cancelled by the plant zero): marginal, not "
+                "asymptotically stable")
 def test_paper_R15_strictly_stable():
     res = analyze_cases(load_controller("paper:R15").ss)
-    assert all(r.stable for r in res)
+    for r in res:
+        assert r.marginal and r.axis_poles == 1, r.case
+        assert abs(r.max_real_pole) < 1e-13, r.case                # measured |Re| <= 3.5e-15
+    claim(all(r.stable for r in res), "R15 stabilises every load case")
 
 
 def test_paper_R15_is_marginal():
@@ -181,20 +186,18 @@ def test_random_plants_separation_principle(seed):
     B = rng.normal(size=(n, 1))
     C = rng.normal(size=(1, n))
     plant = ct.ss(A, B, C, 0)
-    if np.linalg.matrix_rank(ct.ctrb(A, B)) < n or np.linalg.matrix_rank(ct.obsv(A, C)) < n:
-        return
+    assume(np.linalg.matrix_rank(ct.ctrb(A, B)) == n and np.linalg.matrix_rank(ct.obsv(A, C)) == n)
     kp = -1 - np.arange(n) * 0.7
     lp = -4 - np.arange(n) * 0.9
     try:
         F = ct.place(A, B, kp)
         Lo = ct.place(A.T, C.T, lp).T
     except Exception:  # pragma: no cover - placement failure on ill-conditioned draws
-        return
+        reject()
     K = ct.ss(A - B @ F - Lo @ C, -Lo, -F, 0)
     # separation principle: the interconnection's poles are eig(A - B F) and eig(A - L C)
     want = np.concatenate([np.linalg.eigvals(A - B @ F), np.linalg.eigvals(A - Lo @ C)])
-    if np.max(want.real) >= -0.5:
-        return
+    assume(np.max(want.real) < -0.5)
     got = closed_loop_poles(plant, K)
     scale = 1 + np.max(np.abs(want))
     for p in want:

@@ -70,3 +70,30 @@ def test_validate_errors_exit_2(capsys, argv, message):
     assert status == 2
     assert captured.out == ""
     assert message in captured.err and "Traceback" not in captured.err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("flag", ["--ts", "--Ts"])
+def test_validate_sampled_uses_the_given_sampling_period(capsys, flag):
+    # ncfmr2 sampled at 50 ms (Tustin, ZOH plant): the discrete loop has a pole outside the unit
+    # circle on every load case (spectral radius of the sampled interconnection), so nothing is
+    # recoverable; at the default 10 ms four cases are recoverable.  The tilt must be that of Ts.
+    status = main(["validate", "--controller", "paper:ncfmr2", "--sampled", flag, "0.05", "--json",
+                   "--box-samples", "8"])
+    data = json.loads(capsys.readouterr().out)
+    assert status == 0 and data["sampled"] is True and data["Ts"] == 0.05
+    for name, c in data["cases"].items():
+        assert c["linear_gate"] == "unstable", name
+        assert c["recoverable_tilt_deg"] == 0.0, name
+
+
+def test_recovery_rejects_a_simulator_of_another_sampling_period():
+    from derive import load_parameters
+    from validate.recoverable import recoverable_tilt
+    from validate.simulator import ClosedLoopSimulator
+    from derive.errors import InputError
+
+    K = load_controller("paper:ncfmr2").ss
+    sim = ClosedLoopSimulator(K, sampled=True, Ts=0.01)
+    with pytest.raises(InputError, match=r"sampled at Ts = 0.02 s but found Ts = 0.01 s"):
+        recoverable_tilt(K, load_parameters().nominal, sampled=True, Ts=0.02, simulator=sim)

@@ -13,6 +13,7 @@ import pytest
 
 from derive.controllers import load_controller
 from derive.linearize import linear_plant
+from derive.lti import closed_loop_system
 from derive.params import load_parameters
 from validate import deploy
 from validate.cli import main
@@ -41,7 +42,7 @@ def test_delayed_sampled_simulation_matches_the_delayed_linear_discrete_loop(ncf
     assert np.max(np.abs(res.U)) < 1.0
     Gd = deploy.sampled_plant(linear_plant(vehicle).ss, TS, tau)
     Kd = ct.sample_system(ncfmr2, TS, method="tustin")
-    A_cl = deploy.interconnection_matrix(Gd, Kd)
+    A_cl = closed_loop_system(Gd, Kd).A
     z = np.zeros(A_cl.shape[0])
     z[0] = a0
     lin = []

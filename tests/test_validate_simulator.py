@@ -11,8 +11,8 @@ import derive
 from derive.controllers import load_controller
 from derive.errors import InputError, SystemTypeError
 from derive.lti import closed_loop_system
-from validate.simulator import (ClosedLoopSimulator, SensorNoise, reference_trajectory, simulate,
-                                sparse_realisation)
+from validate.simulator import (RECOVERED, ClosedLoopSimulator, DiscreteStep, SensorModel, SimulationResult,
+                                SuccessRule, reference_trajectory, simulate, sparse_realisation)
 
 DEG = math.pi / 180
 
@@ -115,7 +115,7 @@ def test_paper_ncfmr2_falls_with_sensor_noise(ncfmr2):
     # -4.531e4 V/rad (Table 4) saturates U almost all the time and the vehicle falls.
     sim = ClosedLoopSimulator(ncfmr2, sampled=True, Ts=0.01)
     clean = sim.simulate([2 * DEG, 0, 0], 20.0)
-    noisy = sim.simulate([[2 * DEG, 0, 0]] * 4, 20.0, noise=SensorNoise(std_deg=0.05, seed=1))
+    noisy = sim.simulate([[2 * DEG, 0, 0]] * 4, 20.0, sensor=SensorModel(noise_std=0.05 * DEG, seed=1))
     assert abs(clean.alpha[0, -1]) < 0.1 * DEG
     assert np.all(np.abs(noisy.alpha[:, -1]) > 10 * DEG)
     assert np.all(noisy.saturated_fraction > 0.9)
@@ -123,16 +123,16 @@ def test_paper_ncfmr2_falls_with_sensor_noise(ncfmr2):
 
 def test_noise_is_seeded(ncfmr2):
     sim = ClosedLoopSimulator(ncfmr2, sampled=True, Ts=0.002)
-    a = sim.simulate([0, 0, 0], 1.0, noise=SensorNoise(std_deg=0.05, seed=3))
-    b = sim.simulate([0, 0, 0], 1.0, noise=SensorNoise(std_deg=0.05, seed=3))
-    c = sim.simulate([0, 0, 0], 1.0, noise=SensorNoise(std_deg=0.05, seed=4))
+    a = sim.simulate([0, 0, 0], 1.0, sensor=SensorModel(noise_std=0.05 * DEG, seed=3))
+    b = sim.simulate([0, 0, 0], 1.0, sensor=SensorModel(noise_std=0.05 * DEG, seed=3))
+    c = sim.simulate([0, 0, 0], 1.0, sensor=SensorModel(noise_std=0.05 * DEG, seed=4))
     z = sim.simulate([0, 0, 0], 1.0)
     np.testing.assert_array_equal(a.alpha, b.alpha)
     assert np.max(np.abs(a.alpha - c.alpha)) > 0
     assert np.all(z.alpha == 0)
     assert np.max(np.abs(a.U)) > 0
     # a bias alone (noise-free) acts like a constant tilt offset: U follows -K(0) * bias at first
-    bias = sim.simulate([0, 0, 0], 0.004, noise=SensorNoise(std_deg=0.0, bias_deg=0.001))
+    bias = sim.simulate([0, 0, 0], 0.004, sensor=SensorModel(bias=0.001 * DEG))
     assert bias.U[0, 0] != 0
 
 
@@ -144,11 +144,72 @@ def test_bad_inputs(ncfmr2):
         sim.simulate([0.1, 0, 0], -1.0)
     with pytest.raises(InputError, match="params: expected 1 or 2 parameter sets"):
         sim.simulate([[0.1, 0, 0]] * 2, 1.0, params=[derive.load_parameters().nominal] * 3)
-    with pytest.raises(SystemTypeError, match="noise: expected SensorNoise"):
-        sim.simulate([0.1, 0, 0], 1.0, noise=0.05)
-    with pytest.raises(InputError, match="noise std_deg"):
-        SensorNoise(std_deg=-1)
+    with pytest.raises(SystemTypeError, match="sensor: expected SensorModel"):
+        sim.simulate([0.1, 0, 0], 1.0, sensor=0.05)
+    with pytest.raises(InputError, match=r"sensor model: noise_std: .*; pwm_levels: expected an integer >= 0"):
+        SensorModel(noise_std=-1, pwm_levels=-1)
+    with pytest.raises(InputError, match="quantisation .* is simulated with a ControllerStep"):
+        sim.simulate([0.1, 0, 0], 1.0, sensor=SensorModel(quantum=1e-4))
     with pytest.raises(InputError, match="step: expected a divisor of Ts"):
         ClosedLoopSimulator(ncfmr2, step=0.003)
     with pytest.raises(SystemTypeError, match="controller: expected a control.StateSpace"):
         simulate(ct.tf([1], [1, 1]), [0, 0, 0], 1.0)
+
+
+def test_controller_step_loop_matches_the_batch_sampled_loop(ncfmr2, nominal):
+    # the same Tustin controller at 10 ms, the same RK4 step (1 ms) with U held: once as a
+    # float64 DiscreteStep called sample by sample, once inside the CasADi batch integrator
+    Kd = ct.sample_system(ncfmr2, 0.01, method="tustin")
+    steps = ClosedLoopSimulator(DiscreteStep(Kd, u_max=nominal.U_max), step=0.001)
+    batch = ClosedLoopSimulator(ncfmr2, sampled=True, Ts=0.01, step=0.001)
+    a = steps.simulate([2 * DEG, 0, 0], 5.0)
+    b = batch.simulate([2 * DEG, 0, 0], 5.0)
+    assert steps.engine == "steps" and batch.engine == "casadi"
+    assert a.alpha.shape == b.alpha.shape
+    assert np.max(np.abs(b.U[0, :-1])) == pytest.approx(nominal.U_max)    # saturates at first
+    np.testing.assert_allclose(a.alpha[0], b.alpha[0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(a.U[0, :-1], b.U[0, :-1], rtol=0, atol=1e-6)
+
+
+def test_sensor_quantisation_and_pwm_in_the_step_loop(ncfmr2, nominal):
+    Kd = ct.sample_system(ncfmr2, 0.01, method="tustin")
+    sensor = SensorModel(quantum=1e-3, pwm_levels=15)          # 1 mrad steps, 1 V steps
+    res = ClosedLoopSimulator(DiscreteStep(Kd, u_max=nominal.U_max)).simulate([0.3 * DEG, 0, 0], 0.5,
+                                                                                 sensor=sensor)
+    u = res.U[0]
+    np.testing.assert_allclose(u, np.round(u), atol=1e-12)      # whole volts
+    assert sensor.measure(0.0014, 0.0) == pytest.approx(0.001) and sensor.measure(0.0016, 0.0) == pytest.approx(0.002)
+
+
+def _result(alpha, dt=0.1, diverged=False):
+    alpha = np.atleast_2d(np.asarray(alpha, float))
+    t = np.arange(alpha.shape[1]) * dt
+    z = np.zeros_like(alpha)
+    return SimulationResult(time=t, alpha=alpha, alpha_dot=z, delta_dot=z, U=z,
+                            controller_state=np.zeros((alpha.shape[0], 0)),
+                            saturated_fraction=np.zeros(alpha.shape[0]),
+                            diverged=np.array([diverged] * alpha.shape[0]), step=dt, sampled=False)
+
+
+def test_success_rule_band_window_fall_and_statistic():
+    band = 0.1 * DEG
+    settled = np.r_[np.linspace(2, 0, 60) * DEG, np.zeros(60)]       # 12 s, the last 6 s at 0
+    late = settled.copy()
+    late[-20] = 1.5 * band                                           # one excursion 2 s before the end
+    fell = settled.copy()
+    fell[10] = 20 * DEG
+    res = _result([settled, late, fell])
+    assert RECOVERED.holds(res).tolist() == [True, False, True]      # no fall bound
+    board = SuccessRule(band_deg=0.5, settle_window=1.0, fall_deg=10.0, statistic="mean")
+    assert board.holds(res).tolist() == [True, True, False]          # excursion outside the last second
+    mean = SuccessRule(settle_window=5.0, statistic="mean")
+    assert mean.holds(res)[1] and not RECOVERED.holds(res)[1]        # 1.5 band once: mean below, max above
+    assert not RECOVERED.holds(_result([settled], diverged=True))[0]
+    with pytest.raises(InputError, match="statistic: expected 'max' or 'mean' but found 'median'"):
+        SuccessRule(statistic="median")
+
+
+def test_fall_freezes_the_record():
+    a = np.r_[0.0, 1.0, 2.0, 3.5, 7.0, np.nan]
+    frozen = _result([a]).frozen_after_fall()
+    np.testing.assert_array_equal(frozen.alpha[0], [0.0, 1.0, 2.0, 3.5, 3.5, 3.5])

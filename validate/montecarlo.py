@@ -64,7 +64,7 @@ from derive.tolerance import Tolerances, draw_samples
 
 from .engine import executor
 from .recoverable import DEG, linear_gate, recovered, tail_steps
-from .simulator import ClosedLoopSimulator, SensorNoise
+from .simulator import ClosedLoopSimulator, SensorModel
 
 __all__ = ["CHUNK", "MonteCarloCase", "MonteCarloStudy", "monte_carlo", "wilson_interval", "run_chunk",
            "monte_carlo_figure", "format_study", "check_monte_carlo", "T_SIM", "SETTLE_WINDOW", "WORST"]
@@ -174,15 +174,16 @@ def _run_chunk(job):
         phi = tail_steps(gates + [ref] * pad, sim.Ts)
         x0 = np.zeros((CHUNK, 3))
         x0[:, 0] = job.tilt_deg * DEG
-        noise = (SensorNoise(tol.sensor_noise_deg, 0.0, _noise_seed(job.seed, job.case_index, job.chunk_index))
-                 if tol.sensor_noise_deg > 0 else None)
+        sensor = (SensorModel(noise_std=math.radians(tol.sensor_noise_deg),
+                              seed=_noise_seed(job.seed, job.case_index, job.chunk_index))
+                  if tol.sensor_noise_deg > 0 else None)
         extra = {}
         if tol.bias is not None:
-            extra["bias_deg"] = np.concatenate([d.bias_deg, np.zeros(pad)])
+            extra["bias"] = np.radians(np.concatenate([d.bias_deg, np.zeros(pad)]))
         if sim.delay_per_trajectory:
             extra["compute_delay"] = np.concatenate([d.delay, np.zeros(pad)])
         with np.errstate(over="ignore", invalid="ignore"):
-            res = sim.simulate(x0, job.t_sim, params=params, noise=noise,
+            res = sim.simulate(x0, job.t_sim, params=params, sensor=sensor,
                                record_every=max(1, int(round(0.05 / sim.Ts))), **extra)
             ok = recovered(res, phi, ref.C, ref.D, np.array([p.U_max for p in params]),
                            np.array([p.T_e for p in params]), ref.nk, SETTLE_WINDOW)

@@ -75,13 +75,12 @@ from derive.linearize import linear_plant, matrices
 from derive.lti import as_siso, classify_poles, closed_loop_matrix
 from derive.params import ParameterSet, VehicleParameters, load_parameters
 
-from .simulator import ClosedLoopSimulator, residualise_fast_modes
+from .simulator import ALPHA_BAND_DEG, ClosedLoopSimulator, SuccessRule, residualise_fast_modes
 
 __all__ = ["RecoverableTilt", "PhysicalLimit", "recoverable_tilt", "physical_limit", "RecoveryCase",
            "recovery_cases", "ALPHA_BAND_DEG", "TILT_TOLERANCE_DEG", "LinearGate", "linear_gate", "recovered",
            "tail_steps"]
 
-ALPHA_BAND_DEG = 0.1
 #: The OCP keeps |alpha| <= 60 deg (a trajectory beyond that has fallen).
 ALPHA_BOUND = math.pi / 3
 TILT_TOLERANCE_DEG = 0.01
@@ -203,15 +202,15 @@ def _recovered(res, phi, cu, du, umax, t_e, nk, settle_window, n_tail=N_TAIL):
 
     ``phi`` is one tail step for the whole batch, or one per trajectory
     (n_batch, nz, nz); ``umax`` and ``t_e`` scalars or per trajectory.
+
+    Rule 2 is the success rule :class:`validate.simulator.SuccessRule` (:data:`RECOVERED`
+    with this ``settle_window``); rule 3 the linear tail.
     """
     band = ALPHA_BAND_DEG * DEG
     nb = res.n_batch
     nd = phi.shape[-1] - 3 - nk  # 1 with a compute delay: the held U
     per_trajectory = np.ndim(phi) == 3
-    ok = ~res.diverged
-    window = res.time >= res.time[-1] - settle_window
-    with np.errstate(invalid="ignore"):
-        ok &= np.all(np.abs(res.alpha[:, window]) < band, axis=1)
+    ok = SuccessRule(ALPHA_BAND_DEG, settle_window).holds(res)
     z = np.vstack([res.alpha[:, -1], res.alpha_dot[:, -1], res.delta_dot[:, -1],
                    *([res.held_voltage] if nd else []),
                    res.controller_state.T if nk else np.zeros((0, nb))])
@@ -361,6 +360,9 @@ def recoverable_tilt(controller, params=None, sampled=False, Ts=0.01, t_sim=30.0
         raise InputError(f"t_sim: expected at least 2 * settle_window = {2 * settle_window} s but found {t_sim}")
     if not (isinstance(batch, int) and batch >= 1):
         raise InputError(f"batch: expected an integer >= 1 but found {batch!r}")
+    if sampled and simulator is not None and not (simulator.sampled and math.isclose(simulator.Ts, Ts)):
+        raise InputError(f"simulator: expected a ClosedLoopSimulator sampled at Ts = {Ts} s but found "
+                         f"{'Ts = %g s' % simulator.Ts if simulator.sampled else 'a continuous one'}")
     if simulator is not None and simulator.controller is not controller:
         raise InputError("simulator: expected a ClosedLoopSimulator built for this controller")
     if simulator is not None and simulator.compute_delay != compute_delay:
@@ -595,10 +597,11 @@ def _cached_limit(params, horizon, intervals):
 
 
 def recovery_cases(controller, params=None, sampled=False, t_sim=30.0, horizon=3.0, intervals=60, progress=None,
-                   compute_delay=0.0):
+                   compute_delay=0.0, Ts=0.01):
     """``cases = recovery_cases(controller, params=None)``: :class:`RecoveryCase` for every load case.
 
-    The physical limit depends only on the vehicle and is cached per
+    ``sampled, Ts, compute_delay``: the recoverable tilt of the loop with the controller sampled
+    at ``Ts`` (Tustin, ZOH; :func:`recoverable_tilt`).  The physical limit depends only on the vehicle and is cached per
     parameter set within a process.  ``progress`` (callable taking a str) is
     told about each case.
     """
@@ -607,12 +610,12 @@ def recovery_cases(controller, params=None, sampled=False, t_sim=30.0, horizon=3
         params = load_parameters()
     if not isinstance(params, ParameterSet):
         raise SystemTypeError(f"params: expected a ParameterSet but found {type(params).__name__}")
-    sim = ClosedLoopSimulator(controller, sampled=sampled, compute_delay=compute_delay)
+    sim = ClosedLoopSimulator(controller, sampled=sampled, Ts=Ts, compute_delay=compute_delay)
     out = []
     for c in params.cases:
         if progress:
             progress(f"recoverable tilt and physical limit: {c.name}")
-        rec = recoverable_tilt(controller, c.parameters, sampled=sampled, t_sim=t_sim, simulator=sim,
+        rec = recoverable_tilt(controller, c.parameters, sampled=sampled, Ts=Ts, t_sim=t_sim, simulator=sim,
                                compute_delay=compute_delay)
         lim = _cached_limit(c.parameters, float(horizon), int(intervals))
         out.append(RecoveryCase(c.name, rec, lim))

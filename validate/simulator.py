@@ -1,4 +1,4 @@
-"""Batch nonlinear closed-loop simulator of the vehicle (CasADi).
+"""The closed-loop simulator of the vehicle: the one simulator, sensor model and success rule.
 
 The plant is derive's nonlinear model (:func:`derive.disturbed_dynamics_function`,
 generated from the sympy Lagrange equations, with sin(alpha) and the back-EMF),
@@ -12,7 +12,7 @@ The controller's own state is *not* limited: an unstable controller (which
 every stabilising controller of this plant is, by parity interlacing) may
 grow without bound under saturation; the closed loop decides.
 
-Two controller implementations:
+Three controller implementations (:class:`ClosedLoopSimulator`):
 
 * ``sampled=False``: continuous-time controller, the whole state
   z = [x, x_k] integrated together;
@@ -22,10 +22,15 @@ Two controller implementations:
   ``compute_delay`` tau > 0 (sensor read and computation, e.g. measured on
   the processor, :mod:`validate.deploy.pil`) the previous U stays on for tau
   after each sample instant; the held U is then one more state, last in z.
-  With ``delay_per_trajectory=True`` each trajectory of a batch has its own
-  delay (``simulate(compute_delay=...)``, for the Monte Carlo).
+* a :class:`ControllerStep` (:class:`DiscreteStep` in float64, or the generated C's float32
+  arithmetic :class:`validate.deploy.float32.Float32Step`): called once per sample in Python
+  while the plant is integrated with U held (:func:`derive.casadi_model.rk4_hold_function`,
+  10 substeps of 1 ms at Ts = 10 ms by default), with the measurement quantised and U
+  rounded to the PWM resolution of the :class:`SensorModel`.
+  With ``delay_per_trajectory=True`` each trajectory of a batch has its own delay
+  (``simulate(compute_delay=...)``, for the Monte Carlo).
 
-The integrator is a fixed-step classical Runge-Kutta method (RK4) built as a
+The CasADi integrator is a fixed-step classical Runge-Kutta method (RK4) built as a
 named casadi.Function and chained with ``Function.mapaccum``; a batch of
 initial conditions / parameter vectors / disturbances / noise sequences is
 run in one call with ``Function.map``.  Its accuracy against CVODES is checked
@@ -37,11 +42,12 @@ controller and of the closed loop: h * max|lambda| <= 1
 controller's fast modes resolved), and h <= 5 ms.  For the paper's
 controllers (fastest pole about -200 1/s) this is h = 10/3 ms.
 
-Tilt-sensor noise (an MPU-6050 with a complementary filter gives about
-0.05 deg rms of tilt noise at 100 Hz; configurable) is white Gaussian, one
-value per controller sample (Ts) held constant between samples, plus a
-constant bias (one for all, or one per trajectory); generated from a seeded
-numpy Generator, so runs repeat exactly.  The disturbance torque tau_d (N m on the body; the eccentric load
+The sensor is one :class:`SensorModel` (angles in rad): white Gaussian tilt noise, one value
+per controller sample (Ts) held between samples, a constant bias (one for all, or one per trajectory: ``simulate(bias=...)``),
+quantisation, and the PWM
+resolution of U; seeded, so runs repeat exactly (:data:`BOARD_SENSOR`: an MPU-6050 with a
+complementary filter, about 0.05 deg rms at 100 Hz, and the Arduino's 8-bit PWM).  Whether a
+run recovered is one :class:`SuccessRule`.  The disturbance torque tau_d (N m on the body; the eccentric load
 of the paper's Fig. 21) is constant per trajectory.
 
 References
@@ -53,6 +59,7 @@ D. T. Vu and T. H. Nguyen, Math. Probl. Eng. 2021, 6693807, section 4.3.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 import os
@@ -64,7 +71,7 @@ import casadi as ca
 import control as ct
 import numpy as np
 
-from derive.casadi_model import disturbed_dynamics_function
+from derive.casadi_model import disturbed_dynamics_function, rk4_hold_function
 from derive.errors import InputError, SystemTypeError
 from derive.io import progress
 from derive.linearize import linear_plant
@@ -72,8 +79,9 @@ from derive.params import DYNAMIC_PARAMETER_NAMES, VehicleParameters, load_param
 
 from derive.lti import as_siso, closed_loop_system
 
-__all__ = ["SensorNoise", "SimulationResult", "ClosedLoopSimulator", "simulate", "reference_trajectory",
-           "closed_loop_rhs", "residualise_fast_modes"]
+__all__ = ["SensorModel", "BOARD_SENSOR", "NO_SENSOR_ERRORS", "SuccessRule", "RECOVERED", "RECOVERED_ON_BOARD",
+           "ALPHA_BAND_DEG", "FALL_ANGLE", "check_compute_delay", "ControllerStep", "DiscreteStep", "SimulationResult",
+           "ClosedLoopSimulator", "simulate", "reference_trajectory", "closed_loop_rhs", "residualise_fast_modes"]
 
 NP = len(DYNAMIC_PARAMETER_NAMES)
 #: Stable controller modes faster than this (rad/s) are residualised for simulation
@@ -81,31 +89,183 @@ NP = len(DYNAMIC_PARAMETER_NAMES)
 FAST_MODE_LIMIT = 1e4
 #: Up to this many RK4 substeps per sample are unrolled into one expression; more run as a loop.
 UNROLL_SUBSTEPS = 8
+#: Largest RK4 step (s) of a ControllerStep loop by default (10 substeps of the paper's 10 ms).
+STEP_ENGINE_MAX_STEP = 1e-3
 
 
 @dataclass(frozen=True)
-class SensorNoise:
-    """Tilt-sensor model: white Gaussian noise per controller sample plus a constant bias.
+class SensorModel:
+    """The tilt sensor and the actuator's resolution, every angle in rad.
 
-    Attributes
-    ----------
-    std_deg : float
-        Standard deviation of the tilt noise (deg); 0.05 deg is typical of an
-        MPU-6050 with a complementary filter at 100 Hz.
-    bias_deg : float
-    seed : int
-        Seed of numpy's default Generator (deterministic runs).
+    Each controller sample measures y = q(alpha + b + n_k): n_k white Gaussian with standard
+    deviation ``noise_std``, one value per sample Ts (held between samples), a constant bias
+    b, and q rounding to a multiple of ``quantum`` (0: none).  ``pwm_levels`` quantises the
+    voltage to that many steps of U_max (the Arduino's 8-bit PWM has 255; 0: none).  The
+    noise comes from numpy's default Generator seeded with ``seed``, so runs repeat exactly.
+
+    :data:`BOARD_SENSOR` is the board of the paper's section 4.3; :data:`NO_SENSOR_ERRORS`
+    (the default of every simulation) measures alpha exactly.
     """
 
-    std_deg: float = 0.05
-    bias_deg: float = 0.0
+    noise_std: float = 0.0
+    bias: float = 0.0
+    quantum: float = 0.0
+    pwm_levels: int = 0
     seed: int = 0
 
     def __post_init__(self):
-        if not (math.isfinite(self.std_deg) and self.std_deg >= 0):
-            raise InputError(f"noise std_deg: expected a finite number >= 0 but found {self.std_deg!r}")
-        if not math.isfinite(self.bias_deg):
-            raise InputError(f"noise bias_deg: expected a finite number but found {self.bias_deg!r}")
+        problems = []
+        if not (isinstance(self.noise_std, (int, float)) and math.isfinite(self.noise_std) and self.noise_std >= 0):
+            problems.append(f"noise_std: expected a finite number >= 0 (rad) but found {self.noise_std!r}")
+        if not (isinstance(self.bias, (int, float)) and math.isfinite(self.bias)):
+            problems.append(f"bias: expected a finite number (rad) but found {self.bias!r}")
+        if not (isinstance(self.quantum, (int, float)) and math.isfinite(self.quantum) and self.quantum >= 0):
+            problems.append(f"quantum: expected a finite number >= 0 (rad) but found {self.quantum!r}")
+        if not (isinstance(self.pwm_levels, int) and self.pwm_levels >= 0):
+            problems.append(f"pwm_levels: expected an integer >= 0 but found {self.pwm_levels!r}")
+        if problems:
+            raise InputError("sensor model: " + "; ".join(problems))
+
+    @property
+    def ideal(self):
+        """True if the sensor measures alpha exactly and U is not quantised."""
+        return self.noise_std == 0 and self.bias == 0 and self.quantum == 0 and self.pwm_levels == 0
+
+    def noise(self, n_batch, n_samples):
+        """``n = sensor.noise(n_batch, n_samples)``: bias + noise (rad), one row per trajectory."""
+        if self.noise_std == 0:
+            return np.full((n_batch, n_samples), float(self.bias))
+        rng = np.random.default_rng(self.seed)
+        return self.bias + self.noise_std * rng.standard_normal((n_batch, n_samples))
+
+    def measure(self, alpha, noise):
+        """``y = sensor.measure(alpha, n)``: alpha + n rounded to the quantum."""
+        y = alpha + noise
+        return round(y / self.quantum) * self.quantum if self.quantum > 0 else y
+
+    def actuate(self, u, u_max):
+        """``u = sensor.actuate(u, u_max)``: U rounded to the PWM steps and limited to +-u_max."""
+        if self.pwm_levels:
+            q = u_max / self.pwm_levels
+            u = round(u / q) * q
+        return min(max(u, -u_max), u_max)
+
+
+#: The paper's board (section 4.3): tilt noise 0.05 deg rms (a complementary-filtered MPU-6050
+#: tilt; an assumption, not a datasheet figure), the accelerometer's resolution at +-2 g (16-bit,
+#: 1/16384 g, i.e. asin(1/16384) = 6.1e-5 rad) and the Arduino's 8-bit PWM (255 steps of U_max).
+BOARD_SENSOR = SensorModel(noise_std=math.radians(0.05), quantum=math.asin(1.0 / 16384.0), pwm_levels=255)
+NO_SENSOR_ERRORS = SensorModel()
+
+#: The loop has recovered when |alpha| < this over the last settle window (deg).
+ALPHA_BAND_DEG = 0.1
+#: A trajectory is frozen once |alpha| exceeds this (rad): the body lies on the ground.
+FALL_ANGLE = math.pi
+
+
+@dataclass(frozen=True)
+class SuccessRule:
+    """When a closed-loop trajectory counts as recovered: back upright and staying there.
+
+    Every state stays finite, |alpha| stays below ``fall_deg`` the whole time, and the
+    ``statistic`` ("max" or "mean") of |alpha| over the last ``settle_window`` seconds (the
+    records with t >= t_final - settle_window) is below ``band_deg``.
+
+    Two parameter sets are in use: :data:`RECOVERED` (the recoverable tilt, noise-free) and
+    :data:`RECOVERED_ON_BOARD` (the deployment study, with the board's sensor noise).
+    """
+
+    band_deg: float = ALPHA_BAND_DEG
+    settle_window: float = 5.0
+    fall_deg: float = math.inf
+    statistic: str = "max"
+
+    def __post_init__(self):
+        if self.statistic not in ("max", "mean"):
+            raise InputError(f"statistic: expected 'max' or 'mean' but found {self.statistic!r}")
+
+    def holds(self, res):
+        """``ok = rule.holds(res)``: bool array (n_batch,) for a :class:`SimulationResult`."""
+        band = math.radians(self.band_deg)
+        window = res.time >= res.time[-1] - self.settle_window
+        ok = ~np.asarray(res.diverged, bool)
+        reduce = np.max if self.statistic == "max" else np.mean
+        with np.errstate(invalid="ignore"):
+            ok &= reduce(np.abs(res.alpha[:, window]), axis=1) < band
+            if math.isfinite(self.fall_deg):
+                ok &= np.all(np.abs(res.alpha) < math.radians(self.fall_deg), axis=1)
+        return ok
+
+
+#: Noise-free loops (recoverable tilt): |alpha| < 0.1 deg over the last 5 s.
+RECOVERED = SuccessRule()
+#: The deployment study (the board's loop with sensor noise, and the continuous loop beside it):
+#: never beyond 10 deg, and the mean |alpha|
+#: over the last second below 0.5 deg.  0.05 deg rms of tilt noise through the controller's
+#: feedthrough (45 kV/rad for ncfmr2) keeps |alpha| near 0.1-0.7 deg, so :data:`RECOVERED`
+#: would count every noisy run as failed.
+RECOVERED_ON_BOARD = SuccessRule(band_deg=0.5, settle_window=1.0, fall_deg=10.0, statistic="mean")
+
+
+def check_compute_delay(compute_delay, ts):
+    """``tau = check_compute_delay(tau, ts)``: a computation delay in [0, Ts) s, else :class:`InputError`."""
+    try:
+        tau = float(compute_delay)
+    except (TypeError, ValueError):
+        raise InputError(f"compute delay must be a number of seconds but found {compute_delay!r}") from None
+    if not math.isfinite(tau) or not 0.0 <= tau < ts:
+        raise InputError(f"compute delay must lie in [0, Ts) = [0, {ts:g}) s but found {compute_delay!r}")
+    return tau
+
+
+class ControllerStep:
+    """A sampled controller run sample by sample: the pluggable step of :class:`ClosedLoopSimulator`.
+
+    Subclasses set ``Ts`` (s) and ``u_max`` (V) and implement ``reset()`` (zero state) and
+    ``u = step(y)``: the saturated voltage for the measured tilt y (rad); the controller's input
+    is the error e = -y.  ``state`` is the controller state after the last step.
+    :class:`DiscreteStep` is a float64 discrete state space;
+    :class:`validate.deploy.float32.Float32Step` is the generated C's float32 arithmetic.
+    """
+
+    Ts: float
+    u_max: float
+
+    def reset(self):  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def step(self, y):  # pragma: no cover - interface
+        raise NotImplementedError
+
+    @property
+    def state(self):  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+class DiscreteStep(ControllerStep):
+    """``DiscreteStep(Kd, u_max)``: x+ = A x + B e, U = sat(C x + D e) in float64 (Kd discrete)."""
+
+    def __init__(self, controller, u_max):
+        if not isinstance(controller, ct.StateSpace) or not controller.isdtime(strict=True):
+            raise SystemTypeError(f"expected a discrete-time control.StateSpace but found {controller!r:.60}")
+        self._A, self._B, self._C, self._D = (np.asarray(m, float) for m in
+                                              (controller.A, controller.B, controller.C, controller.D))
+        self.Ts = float(controller.dt)
+        self.u_max = float(u_max)
+        self.reset()
+
+    def reset(self):
+        self._x = np.zeros(self._A.shape[0])
+
+    @property
+    def state(self):
+        return self._x.copy()
+
+    def step(self, y):
+        e = -y
+        v = float(self._C[0] @ self._x + self._D[0, 0] * e) if self._x.size else float(self._D[0, 0] * e)
+        self._x = self._A @ self._x + self._B[:, 0] * e
+        return min(max(v, -self.u_max), self.u_max)
 
 
 def _ro(a):
@@ -160,6 +320,26 @@ class SimulationResult:
     @property
     def n_batch(self):
         return self.alpha.shape[0]
+
+    def frozen_after_fall(self):
+        """The result with each trajectory held at its first state with |alpha| > FALL_ANGLE (or non-finite).
+
+        The model has no ground: beyond that the body lies on it, and the record stops there
+        (U keeps its last value before the fall).
+        """
+        alpha = np.array(self.alpha)
+        arrays = [alpha, np.array(self.alpha_dot), np.array(self.delta_dot)]
+        U = np.array(self.U)
+        for b in range(alpha.shape[0]):
+            with np.errstate(invalid="ignore"):
+                over = np.flatnonzero(~np.isfinite(alpha[b]) | (np.abs(alpha[b]) > FALL_ANGLE))
+            if over.size:
+                k = int(over[0])
+                for a in arrays:
+                    a[b, k + 1:] = a[b, k]
+                U[b, k:] = U[b, max(k - 1, 0)]
+        return dataclasses.replace(self, alpha=_ro(arrays[0]), alpha_dot=_ro(arrays[1]), delta_dot=_ro(arrays[2]),
+                                   U=_ro(U))
 
 
 def sparse_realisation(controller, condmax=100.0):
@@ -275,8 +455,12 @@ class ClosedLoopSimulator:
 
     Parameters
     ----------
-    controller : control.StateSpace
-        SISO continuous-time, e (rad) -> U (V).
+    controller : control.StateSpace or ControllerStep
+        SISO continuous-time, e (rad) -> U (V), integrated by CasADi (continuous, or
+        Tustin-sampled with ``sampled``); or a :class:`ControllerStep` (a discrete controller
+        in float64, the generated C's float32 arithmetic...) called once per sample Ts = its
+        ``Ts`` while the plant is integrated with U held
+        (:func:`derive.casadi_model.rk4_hold_function`).
     sampled : bool
         Tustin-discretised controller at ``Ts`` with zero-order hold on U.
     Ts : float
@@ -288,8 +472,8 @@ class ClosedLoopSimulator:
         eigenvalues of A_k and of the nominal closed loop (continuous mode;
         plant only when sampled).
     compute_delay : float
-        Sampled only: time (s) from the sample instant to the new U,
-        0 <= tau < Ts; the previous U is held until then.
+        Sampled or ControllerStep loops: time (s) from the sample instant to the new U (sensor
+        read and computation), 0 <= delay < Ts; the previous U is held until then.
     delay_per_trajectory : bool
         Sampled only: the delay is given per trajectory to
         :meth:`simulate` instead (a parameter of the compiled integrator);
@@ -310,6 +494,12 @@ class ClosedLoopSimulator:
 
     def __init__(self, controller, sampled=False, Ts=0.01, step=None, jit=True, compute_delay=0.0,
                  delay_per_trajectory=False):
+        if isinstance(controller, ControllerStep):
+            if delay_per_trajectory:
+                raise InputError("delay_per_trajectory: expected False for a ControllerStep loop")
+            self._init_steps(controller, step, compute_delay)
+            return
+        self.engine = "casadi"
         as_siso(controller, "controller")
         self.full_controller = controller
         controller, self.residualised_poles, self.residualisation_error = residualise_fast_modes(controller)
@@ -362,6 +552,73 @@ class ClosedLoopSimulator:
             self._Cu, self._Du = np.asarray(d.C, float), float(np.asarray(d.D)[0, 0])
         else:
             self._Cu, self._Du = np.asarray(self._K.C, float), float(Dk[0, 0])
+
+    def _init_steps(self, controller, step, compute_delay):
+        self.engine = "steps"
+        self.controller = self.full_controller = self.effective_controller = controller
+        self.residualised_poles, self.residualisation_error = (), 0.0
+        self.sampled = True
+        self.Ts = float(controller.Ts)
+        self.jit = False
+        if not (math.isfinite(self.Ts) and self.Ts > 0):
+            raise InputError(f"controller step: expected a positive sampling period Ts but found {self.Ts!r}")
+        self.compute_delay = check_compute_delay(compute_delay, self.Ts)
+        if step is None:
+            m = max(1, int(math.ceil(self.Ts / STEP_ENGINE_MAX_STEP - 1e-9)))
+        else:
+            if not (isinstance(step, (int, float)) and 0 < step <= self.Ts):
+                raise InputError(f"step: expected 0 < step <= Ts = {self.Ts} but found {step!r}")
+            m = int(round(self.Ts / step))
+            if abs(m * step - self.Ts) > 1e-9 * self.Ts:
+                raise InputError(f"step: expected a divisor of Ts = {self.Ts} but found {step!r}")
+        self.substeps = m
+        self.step = self.Ts / m
+        self.nk = None
+
+    def _simulate_steps(self, x0, nsamp, P, umax, sensor, record_every):
+        """Sample by sample: measure, ``controller.step``, quantise U, hold it over Ts (RK4 substeps)."""
+        ctrl, ts, tau, m = self.controller, self.Ts, self.compute_delay, self.substeps
+        if tau > 0:
+            n1 = max(1, int(round(m * tau / ts)))
+            F1, F2 = rk4_hold_function(tau, n1), rk4_hold_function(ts - tau, max(1, m - n1))
+        else:
+            F = rk4_hold_function(ts, m)
+        nb = x0.shape[0]
+        noise = sensor.noise(nb, nsamp)
+        Xs, Us, states, sat = [], [], [], []
+        for b in range(nb):
+            ctrl.reset()
+            p = P[b]
+            x = x0[b].copy()
+            X = np.empty((nsamp + 1, 3))
+            U = np.zeros(nsamp + 1)
+            X[0] = x
+            u_prev = 0.0
+            for k in range(nsamp):
+                u = sensor.actuate(ctrl.step(sensor.measure(x[0], noise[b, k])), umax[b])
+                U[k] = u
+                if tau > 0:
+                    x = F2(F1(x, u_prev, p), u, p)
+                    u_prev = u
+                else:
+                    x = F(x, u, p)
+                x = np.asarray(x).reshape(-1)
+                X[k + 1] = x
+                if not np.all(np.isfinite(x)) or abs(x[0]) > FALL_ANGLE:  # fallen over: stop integrating
+                    X[k + 2:] = X[k + 1]
+                    U[k + 1:] = u
+                    break
+            U[-1] = U[-2]
+            Xs.append(X[::record_every])
+            Us.append(U[::record_every])
+            states.append(np.asarray(ctrl.state, float).reshape(-1))
+            sat.append(float(np.mean(np.abs(U) >= umax[b] * (1 - 1e-6))))
+        X = np.stack(Xs)
+        t = np.arange(X.shape[1]) * (record_every * ts)
+        return SimulationResult(time=_ro(t), alpha=_ro(X[:, :, 0]), alpha_dot=_ro(X[:, :, 1]),
+                                delta_dot=_ro(X[:, :, 2]), U=_ro(np.stack(Us)), controller_state=_ro(np.stack(states)),
+                                saturated_fraction=_ro(sat), diverged=~np.all(np.isfinite(X), axis=(1, 2)),
+                                step=self.step, sampled=True)
 
     # -- building blocks -------------------------------------------------------------------------
     def _build_sample(self):
@@ -490,9 +747,9 @@ class ClosedLoopSimulator:
         return fn
 
     # -- public ----------------------------------------------------------------------------------
-    def simulate(self, x0, t_final, params=None, tau_d=0.0, noise=None, U_max=None, xk0=None,
-                 record_every=1, parallel=None, bias_deg=None, compute_delay=None):
-        """``res = sim.simulate(x0, t_final, params=None, tau_d=0.0, noise=None, U_max=None)``.
+    def simulate(self, x0, t_final, params=None, tau_d=0.0, sensor=None, U_max=None, xk0=None,
+                 record_every=1, parallel=None, bias=None, compute_delay=None):
+        """``res = sim.simulate(x0, t_final, params=None, tau_d=0.0, sensor=None, U_max=None)``.
 
         Parameters
         ----------
@@ -504,8 +761,9 @@ class ClosedLoopSimulator:
             One per trajectory (or one for all); the paper's nominal vehicle by default.
         tau_d : float or array_like (n_batch,)
             Constant disturbance torque on the body (N m).
-        noise : SensorNoise, optional
-            Tilt-sensor noise; none by default.
+        sensor : SensorModel, optional
+            Tilt sensor and PWM resolution; :data:`NO_SENSOR_ERRORS` by default.  Quantisation
+            (``quantum``, ``pwm_levels``) needs a :class:`ControllerStep`.
         U_max : float or array_like, optional
             Saturation level (V); from ``params`` (U_max of the parameter file) by default.
         xk0 : array_like (n_k,) or (n_batch, n_k), optional
@@ -514,8 +772,8 @@ class ClosedLoopSimulator:
             Record every this many samples Ts.
         parallel : str, optional
             casadi map parallelisation ("serial", "thread", "openmp"); serial by default.
-        bias_deg : float or array_like (n_batch,), optional
-            Tilt-sensor bias per trajectory (deg), added to ``noise``'s.
+        bias : float or array_like (n_batch,), optional
+            Tilt-sensor bias per trajectory (rad), added to ``sensor``'s.
         compute_delay : float or array_like (n_batch,), optional
             With ``delay_per_trajectory``: the delay of each trajectory (s,
             0 <= tau < Ts); 0 by default.
@@ -550,6 +808,17 @@ class ClosedLoopSimulator:
         if np.any(~np.isfinite(umax)) or np.any(umax <= 0):
             raise InputError(f"U_max: expected positive voltages but found {umax}")
         tau = np.broadcast_to(np.asarray(tau_d, float), (nb,)).copy()
+        sensor = NO_SENSOR_ERRORS if sensor is None else sensor
+        if not isinstance(sensor, SensorModel):
+            raise SystemTypeError(f"sensor: expected SensorModel but found {type(sensor).__name__}")
+        if self.engine == "steps":
+            if np.any(tau != 0) or xk0 is not None or bias is not None or compute_delay is not None:
+                raise InputError("tau_d, xk0, bias and compute_delay: expected the defaults (0, None, None, None) "
+                                 "for a ControllerStep loop (its delay is the simulator's compute_delay)")
+            return self._simulate_steps(x0, nsamp, P, umax, sensor, record_every)
+        if sensor.quantum or sensor.pwm_levels:
+            raise InputError("sensor: quantisation (quantum, pwm_levels) is simulated with a ControllerStep "
+                             "(e.g. validate.deploy.float32.Float32Step), not by the batch integrator")
         if xk0 is None:
             xk = np.zeros((nb, self.nk))
         else:
@@ -557,18 +826,12 @@ class ClosedLoopSimulator:
             if xk.shape[1] != self.nk:
                 raise InputError(f"xk0: expected {self.nk} controller states but found {xk.shape[1]}")
             xk = np.linalg.solve(self._T, np.broadcast_to(xk, (nb, self.nk)).T).T if self.nk else xk
-        if noise is None:
-            nseq = np.zeros((nb, nsamp))
-        else:
-            if not isinstance(noise, SensorNoise):
-                raise SystemTypeError(f"noise: expected SensorNoise but found {type(noise).__name__}")
-            rng = np.random.default_rng(noise.seed)
-            nseq = math.radians(noise.bias_deg) + math.radians(noise.std_deg) * rng.standard_normal((nb, nsamp))
-        if bias_deg is not None:
-            bias = np.broadcast_to(np.asarray(bias_deg, float), (nb,))
+        nseq = sensor.noise(nb, nsamp)
+        if bias is not None:
+            bias = np.broadcast_to(np.asarray(bias, float), (nb,))
             if not np.all(np.isfinite(bias)):
-                raise InputError(f"bias_deg: expected finite numbers but found {bias}")
-            nseq = nseq + np.radians(bias)[:, None]
+                raise InputError(f"bias: expected finite numbers (rad) but found {bias}")
+            nseq = nseq + bias[:, None]
         if self.delay_per_trajectory:
             dl = np.broadcast_to(np.asarray(0.0 if compute_delay is None else compute_delay, float), (nb,))
             if not np.all((dl >= 0) & (dl < self.Ts)):

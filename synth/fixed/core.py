@@ -49,7 +49,7 @@ __all__ = ["STRUCTURES", "Structure", "make_structure", "controller_ss", "theta_
 
 STRUCTURES = ("tf", "pd")
 
-#: The load box of the validation issue: a load of 0..10 kg added to m_b, CoG height
+#: The load box of the validation (validate.robustness.LoadBox): a load of 0..10 kg added to m_b, CoG height
 #: h_b in 0.05..0.16 m, I_b = m_b h_b^2 (point-mass convention of Table 1).
 LOAD_BOX = {"load_mass": (0.0, 10.0), "h_b": (0.05, 0.16)}
 

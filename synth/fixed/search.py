@@ -58,7 +58,7 @@ import control as ct
 import numpy as np
 
 from derive.errors import InfeasibleError, InputError, SystemTypeError
-from derive.lti import classify_poles, closed_loop_poles, closed_loop_system, hinf_norm, is_stable
+from derive.lti import classify_poles, closed_loop_system, hinf_norm, is_stable
 from synth.analysis import minimal_effort_bound
 from synth.fixed.certify import certify_plant, controller_poles_report, weighted_closed_loop
 from synth.fixed.core import (controller_ss, design_plant_set, frequency_data, grid_objective,
@@ -66,8 +66,7 @@ from synth.fixed.core import (controller_ss, design_plant_set, frequency_data, g
 from synth.fixed.seeds import closed_loop_abscissas, reduced_optimum_seeds, stabilising_seeds
 
 __all__ = ["FixedStructureResult", "fixed_structure_search", "certify_fixed", "plant_optima",
-           "PlantOptimum", "APPROACHES", "synth_fixed", "result_to_json", "register_synth_method",
-           "add_fixed_arguments", "format_result"]
+           "PlantOptimum", "APPROACHES"]
 
 APPROACHES = ("convex", "local", "convex+local")
 
@@ -372,7 +371,7 @@ def plant_optima(parameter_set, weights=None):
     :func:`synth.weights.generalized_plant`; the level is re-checked here with
     :func:`synth.fixed.certify.weighted_closed_loop` and AB13DD.  No single
     controller of any order can have a worst case below max(gamma) over the
-    cases: that maximum is the lower bound of the issue's target.
+    cases: that maximum is the lower bound of the worst-case gamma target.
     """
     _check_parameter_set(parameter_set)
     weights = _resolve_weights(parameter_set, weights)
@@ -388,147 +387,3 @@ def plant_optima(parameter_set, weights=None):
         out.append(PlantOptimum(c.name, float(sol.gamma), float(sol.gamma_lower), float(cert.gamma),
                                 int(sol.K.nstates), "riccati (SB10FD bisection)"))
     return tuple(out)
-
-
-def result_to_json(res, parameter_set=None, case="nominal"):
-    """data = result_to_json(res, parameter_set=None, case="nominal"): JSON-ready dict.
-
-    The schema of the other ``synth`` routes (:func:`validate.cli.synth_cmd.synth_report`):
-    ``method`` ("fixed"), ``case``, ``gamma`` (= worst_case_gamma), ``gamma_checked``
-    (the same, recomputed exactly by AB13DD), ``gamma_opt`` (None: the search has
-    no optimality certificate), ``order``, ``closed_loop_stable`` (every design
-    plant and the load-box grid), ``spectral_abscissa`` and ``closed_loop_poles``
-    (on ``case``), ``norms`` {S, KS, T} on ``case``, ``limits``,
-    ``parity_interlacing``, ``details``, ``controller`` (the shared controller
-    file format), plus ``worst_case_gamma``, ``worst_case_plant``, ``structure``,
-    ``approach``, ``plant_gammas``, ``ks_norm_nominal``, ``minimal_effort_bound``,
-    ``load_box_stable``, ``load_box_worst_abscissa``, ``margins``, ``controller_poles``.
-    """
-    from derive import linear_plant, load_parameters
-    from derive.controllers import controller_to_dict
-    from synth.analysis import parity_interlacing, performance_limits
-    ps = parameter_set if parameter_set is not None else load_parameters()
-    c = ps.case(case)
-    G = linear_plant(c.parameters, c.name).ss
-    cert = certify_plant(c.name, G, res.controller, res.weights, with_margins=False)
-    poles = closed_loop_poles(G, res.controller)
-    lim = performance_limits(G)
-    pip = parity_interlacing(G)
-    meta = {"method": "fixed", "structure": res.structure, "approach": res.approach,
-            "order": res.order, "seed": res.seed, "gamma": res.worst_case_gamma,
-            "worst_case_gamma": res.worst_case_gamma, "worst_case_plant": res.worst_case_plant,
-            "plants": [n for n, _ in res.plant_gammas],
-            "sign_convention": "U = K (r - alpha), negative feedback"}
-    if hasattr(res.weights, "to_dict"):
-        meta["weights"] = res.weights.to_dict()
-    details = {"grid_gamma": res.grid_gamma, "elapsed": res.elapsed,
-               "objective_history": list(res.objective_history),
-               "theta": list(res.detail("theta", ())), "w0": res.detail("w0"),
-               "load_box": res.detail("load_box"), "grid_points": res.detail("grid_points")}
-    return {
-        "method": "fixed", "case": c.name, "gamma": res.worst_case_gamma,
-        "gamma_checked": res.worst_case_gamma, "gamma_opt": None, "order": res.order,
-        "closed_loop_stable": bool(res.certified),
-        "spectral_abscissa": float(np.max(poles.real)),
-        "closed_loop_poles": [[p.real, p.imag] for p in poles],
-        "norms": ({"S": cert.s_norm, "KS": cert.ks_norm, "T": cert.t_norm} if cert.stable else None),
-        "limits": {"sensitivity_peak_min": lim.sensitivity_peak_min,
-                   "complementary_peak_min": lim.complementary_peak_min,
-                   "effort_min": lim.effort_min, "integral_action_possible": lim.integral_action_possible},
-        "parity_interlacing": {"strongly_stabilizable": pip.strongly_stabilizable,
-                               "controller_parity": [list(x) for x in pip.controller_parity]},
-        "details": details,
-        "controller": controller_to_dict(res.controller, meta, name=f"fixed_{res.structure}{res.order}"),
-        "worst_case_gamma": res.worst_case_gamma, "worst_case_plant": res.worst_case_plant,
-        "structure": res.structure, "approach": res.approach,
-        "plant_gammas": {n: g for n, g in res.plant_gammas},
-        "ks_norm_nominal": res.ks_norm_nominal, "minimal_effort_bound": res.minimal_effort_bound,
-        "load_box_stable": res.load_box_stable, "load_box_worst_abscissa": res.load_box_worst_abscissa,
-        "load_box_grid": list(res.load_box_grid),
-        "controller_poles": [[p.real, p.imag] for p in res.controller_poles],
-        "margins": {n: {"gain_margin": list(gm), "phase_margin_deg": pm} for n, gm, pm in res.margins},
-    }
-
-
-def add_fixed_arguments(parser):
-    """add_fixed_arguments(parser): the options of ``synth --method fixed`` (idempotent per option)."""
-    have = {a for act in parser._actions for a in act.option_strings}
-    if "--order" not in have:
-        parser.add_argument("--order", type=int, default=2, help="fixed: controller order 1, 2 or 3")
-    if "--structure" not in have:
-        parser.add_argument("--structure", default="tf", choices=("tf", "pd"),
-                            help="fixed: 'tf' (proper transfer function) or 'pd' (filtered PD-like, order 2)")
-    if "--approach" not in have:
-        parser.add_argument("--approach", default="convex+local", choices=APPROACHES,
-                            help="fixed: search approach")
-    if "--seed" not in have:
-        parser.add_argument("--seed", type=int, default=0, help="fixed: seed of the starting points")
-
-
-def synth_fixed(args):
-    """status = synth_fixed(args): handler of ``flywheel-bike synth --method fixed``.
-
-    Uses ``args.params`` (optional path), ``args.order``, ``args.structure``,
-    ``args.approach``, ``args.seed``, ``args.case`` (the case whose norms and poles
-    the report shows; the design always covers every case), ``args.json``,
-    ``args.out`` (optional path: the controller file,
-    :func:`derive.controllers.save_controller`, atomic).  Human-readable table by default;
-    with ``--json`` only JSON on stdout.  Progress goes to stderr.
-    """
-    from derive import load_parameters
-    from derive.io import dumps_json, progress
-
-    ps = load_parameters(getattr(args, "params", None))
-    order = getattr(args, "order", 2)
-    structure = getattr(args, "structure", "tf")
-    if structure == "pd" and order is None:
-        order = 2
-    progress(f"fixed-structure search: {structure}, order {order} ...")
-    case = getattr(args, "case", None) or "nominal"
-    ps.case(case)                       # a bad --case fails before the search
-    res = fixed_structure_search(ps, order=order, structure=structure,
-                                 approach=getattr(args, "approach", "convex+local"),
-                                 seed=getattr(args, "seed", 0))
-    data = result_to_json(res, ps, case)
-    out = getattr(args, "out", None)
-    if out:
-        from derive.controllers import save_controller
-        save_controller(out, res.controller, metadata=data["controller"]["metadata"],
-                        name=data["controller"].get("name"))
-    if getattr(args, "json", False):
-        print(dumps_json(data))
-        return 0
-    print(format_result(res))
-    return 0
-
-
-def format_result(res):
-    """text = format_result(res): human-readable table of a :class:`FixedStructureResult`."""
-    lines = [f"fixed-structure controller: structure {res.structure}, order {res.order}, "
-             f"approach {res.approach} ({res.elapsed:.1f} s)",
-             f"  worst-case gamma {res.worst_case_gamma:.4f} on {res.worst_case_plant} "
-             f"(optimiser's grid value {res.grid_gamma:.4f})",
-             f"  certified: {res.certified} (load box {res.load_box_grid[0]}x{res.load_box_grid[1]} "
-             f"grid stable: {res.load_box_stable}, worst closed-loop real part "
-             f"{res.load_box_worst_abscissa:.3g} 1/s)",
-             f"  ||KS||inf nominal {res.ks_norm_nominal:.1f} V/rad (minimal-effort bound "
-             f"{res.minimal_effort_bound:.1f}, ratio {res.ks_norm_nominal / res.minimal_effort_bound:.2f})",
-             "  controller poles: " + ", ".join(f"{p.real:.4g}{p.imag:+.3g}j" for p in res.controller_poles)
-             + f"  (real RHP: {res.n_real_rhp_poles}, integrator: {res.has_integrator})",
-             f"  {'plant':<18} {'role':<10} {'gamma':<9} {'stable':<7} {'gain margin':<16} phase margin"]
-    stab = dict(res.stable_on_plants)
-    marg = {n: (gm, pm) for n, gm, pm in res.margins}
-    roles = {c.name: c.role for c in res.detail("certificates", ())}
-    for n, g in res.plant_gammas:
-        if n in marg:
-            gm, pm = marg[n]
-            m = f"{f'[{gm[0]:.3g}, {gm[1]:.3g}]':<16} {pm:.1f} deg"
-        else:
-            m = f"{'-':<16} -"
-        lines.append(f"  {n:<18} {roles.get(n, ''):<10} {g:<9.4f} {str(stab[n]):<7} {m}")
-    return "\n".join(lines)
-
-
-def register_synth_method():
-    """(name, add_arguments, handler) = register_synth_method(): hook for synth/cli.py."""
-    return "fixed", add_fixed_arguments, synth_fixed

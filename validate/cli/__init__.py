@@ -11,11 +11,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.metadata
 import sys
 
 from derive.errors import FlywheelBikeError
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "version"]
 
 # (module, function) pairs; each function takes the subparsers object and adds
 # one or more subcommands whose ``func`` attribute runs them.
@@ -29,12 +30,21 @@ _REGISTRARS = [
 ]
 
 
+def version():
+    """The installed distribution's version (``importlib.metadata``), or "unknown" if not installed."""
+    try:
+        return importlib.metadata.version("flywheel-bike")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
+
+
 def build_parser():
     """Return the argparse parser with every available subcommand."""
     parser = argparse.ArgumentParser(
         prog="flywheel-bike",
         description="Modelling and low-order robust control of the flywheel-balanced two-wheel vehicle.",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for module_name, func_name in _REGISTRARS:

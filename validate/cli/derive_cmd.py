@@ -4,16 +4,15 @@ from __future__ import annotations
 
 import sys
 
-import numpy as np
 import sympy as sp
 
 from derive.io import dumps_json, progress
-from derive.linearize import PRINTED_B_ERRATA, linear_plant, linearization, tf_coefficients
+from derive.linearize import linearization
 from derive.mechanics import equations_of_motion
-from derive.paper import COEFFICIENT_TOLERANCE, compare_with_paper
 from derive.params import load_parameters
+from derive.summary import derive_report
 
-__all__ = ["register", "derive_report"]
+__all__ = ["register"]
 
 
 def register(subparsers):
@@ -35,37 +34,6 @@ def _poly_str(coeffs, var="s"):
         mono = "" if power == 0 else (var if power == 1 else f"{var}^{power}")
         terms.append(f"{c:+.4g}" + (f" {mono}" if mono else ""))
     return " ".join(terms).lstrip("+") if terms else "0"
-
-
-def derive_report(parameter_set):
-    """The data of ``flywheel-bike derive`` as a plain dict (JSON schema of the CLI)."""
-    cases = {}
-    for case in parameter_set.cases:
-        plant = linear_plant(case.parameters, case.name)
-        num, den = tf_coefficients(plant.ss)
-        poles = np.linalg.eigvals(plant.ss.A)
-        poles = poles[np.lexsort((poles.imag, -poles.real))]
-        cases[case.name] = {
-            "description": case.description,
-            "num": num.tolist(), "den": den.tolist(),
-            "A": np.asarray(plant.ss.A).tolist(), "B": np.asarray(plant.ss.B).tolist(),
-            "C": np.asarray(plant.ss.C).tolist(), "D": np.asarray(plant.ss.D).tolist(),
-            "poles": [[float(p.real), float(p.imag)] for p in poles],
-        }
-    comparison = []
-    for c in compare_with_paper(parameter_set):
-        entry = {
-            "case": c.case, "source": c.source, "printed_num": list(c.printed_num),
-            "printed_den": list(c.printed_den), "derived_num": list(c.derived_num),
-            "derived_den": list(c.derived_den), "relative_errors": list(c.relative_errors),
-            "max_relative_error": c.max_relative_error, "tolerance": COEFFICIENT_TOLERANCE,
-            "reproduces": c.reproduces,
-        }
-        if c.fit is not None:
-            entry["fit"] = {k: getattr(c.fit, k) for k in c.fit.__dataclass_fields__}
-        comparison.append(entry)
-    return {"parameters": parameter_set.source, "cases": cases, "paper_comparison": comparison,
-            "printed_eq13_errata": list(PRINTED_B_ERRATA)}
 
 
 def _human(report, eom, lin):

@@ -16,13 +16,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from derive.controllers import controller_to_dict, load_controller, save_controller
-from derive.errors import ReductionError
+from derive.controllers import controller_to_dict, save_controller
 from derive.io import dumps_json
 
-from reduce.api import METHODS, reduce
+from reduce.api import METHODS, run_reduce
 
-__all__ = ["register", "run_reduce"]
+__all__ = ["register"]
 
 
 def register(subparsers):
@@ -47,28 +46,6 @@ def register(subparsers):
     p.add_argument("--out", metavar="FILE", help="write the reduced controller here (JSON)")
     p.add_argument("--json", action="store_true", help="print only JSON on stdout")
     p.set_defaults(func=_run)
-
-
-def run_reduce(spec, method, order, **options):
-    """``K, K_r, res = run_reduce(spec, method, order, **options)`` with all input checks.
-
-    ``options`` (``eps``, ``imaginary_axis``, ``alpha``, ``beta``) that are None are
-    dropped; the others go to the method, which rejects those it does not take.
-    """
-    if method not in METHODS:
-        raise ReductionError(
-            f"--method: unknown reduction method {method!r}; expected one of {', '.join(METHODS)}")
-    try:
-        n = int(str(order), 10)
-    except ValueError:
-        raise ReductionError(f"--order: expected an integer but found {order!r}") from None
-    options = {k: v for k, v in options.items() if v is not None}
-    for key, val in options.items():
-        if isinstance(val, float) and not np.isfinite(val):
-            raise ReductionError(f"--{key.replace('_', '-')}: expected a finite number but found {val}")
-    K = load_controller(spec)
-    Kr, res = reduce(K.ss, n, method=method, **options)
-    return K, Kr, res
 
 
 def _fmt_poles(poles):

@@ -30,24 +30,23 @@ import sys
 
 import numpy as np
 
-from derive.controllers import controller_to_dict, save_controller
+from derive.controllers import save_controller
 from derive.errors import InputError
 from derive.io import dumps_json, progress
 from derive.linearize import linear_plant
 from derive.params import load_parameters
 
-from synth.analysis import parity_interlacing, performance_limits
 from synth.api import METHODS, synthesize
-from derive.lti import closed_loop_system, hinf_norm
+from synth.report import synth_report
 from synth.weights import default_weights
 
-__all__ = ["register", "register_method", "synth_report", "METHOD_PROVIDERS"]
+__all__ = ["register", "register_method", "METHOD_PROVIDERS"]
 
 #: extra routes: name -> (handler(args) -> int, add_arguments(parser) or None)
 _EXTRA_METHODS = {}
 
 #: (module, function) pairs returning (name, add_arguments, handler); missing modules are skipped.
-METHOD_PROVIDERS = [("synth.fixed", "register_synth_method")]
+METHOD_PROVIDERS = [("validate.cli.synth_fixed", "register_synth_method")]
 
 
 def register_method(name, handler, add_arguments=None):
@@ -96,34 +95,6 @@ def register(subparsers):
             seen.add(add_arguments)
             add_arguments(p)
     p.set_defaults(func=_run)
-
-
-def _norms(G, K):
-    cl = closed_loop_system(G, K)
-    T, S, KS = (hinf_norm(cl[i, 0])[0] for i in range(3))
-    return {"S": S, "KS": KS, "T": T}
-
-
-def synth_report(res, G, case_name):
-    """The JSON document of ``flywheel-bike synth --json`` for a :class:`SynthesisResult`."""
-    lim = performance_limits(G)
-    pip = parity_interlacing(G)
-    meta = res.metadata()
-    meta["case"] = case_name
-    return {
-        "method": res.method, "case": case_name, "gamma": res.gamma, "gamma_checked": res.gamma_checked,
-        "gamma_opt": res.gamma_opt, "order": res.order, "closed_loop_stable": res.closed_loop_stable,
-        "spectral_abscissa": res.spectral_abscissa,
-        "closed_loop_poles": [[p.real, p.imag] for p in res.closed_loop_poles],
-        "norms": _norms(G, res.controller) if res.closed_loop_stable else None,
-        "limits": {"sensitivity_peak_min": lim.sensitivity_peak_min,
-                   "complementary_peak_min": lim.complementary_peak_min,
-                   "effort_min": lim.effort_min, "integral_action_possible": lim.integral_action_possible},
-        "parity_interlacing": {"strongly_stabilizable": pip.strongly_stabilizable,
-                               "controller_parity": [list(x) for x in pip.controller_parity]},
-        "details": meta["details"],
-        "controller": controller_to_dict(res.controller, meta, name=f"{res.method}_{case_name}"),
-    }
 
 
 def _human(rep):

@@ -1,33 +1,14 @@
 """``flywheel-bike validate``: one controller on every load case, linear and nonlinear.
 
-``flywheel-bike validate --controller SPEC [--params FILE] [--sampled [--compute-delay S] [--pil]] [--json]``
+``flywheel-bike validate --controller SPEC [--params FILE] [--sampled [--ts S] [--compute-delay S] [--pil]] [--json]``
 
-For each load case of the parameter file: every pole of the interconnection,
-stability, margins, H-infinity norms beside the limits of performance that
-hold for every stabilising controller (:func:`synth.analysis.performance_limits`),
-the recoverable tilt of the saturated nonlinear loop and the physical limit
-(:mod:`validate.recoverable`); then robust stability over the continuous
-load box (:mod:`validate.robustness`).  With ``--sampled`` the nonlinear
-checks hold U for ``--compute-delay`` after each sample instant; ``--pil``
-adds the worst step time measured on the simulated ATmega328P
-(:mod:`validate.deploy.pil`, the code ``export`` writes at Ts: Tustin,
-conditioning anti-windup, or none where conditioning does not apply).
-
-JSON schema (``--json``; non-finite numbers as the strings "inf", "-inf", "nan")::
-
-    {"controller": NAME, "source": SPEC, "order": n_k, "parameters": FILE,
-     "sampled": bool, "Ts": s, "compute_delay": s,
-     "pil": (only with --pil) {... PILResult.as_dict() ..., "anti_windup", "compute_delay_given",
-             "compute_delay_measured"},
-     "cases": {CASE: {"poles": [[re, im], ...], "max_real_pole", "stable", "marginal",
-                      "axis_poles", "max_real_pole_off_axis", "io": null or {"gain_margin_db",
-                      "phase_margin_deg", "disk_margin", "S_inf", "T_inf", "KS_inf", "hidden_residue"},
-                      "gain_margin_db", "gain_margin_low", "gain_margin_high",
-                      "phase_margin_deg", "disk_margin", "S_inf", "T_inf", "KS_inf",
-                      "S_inf_min", "T_inf_min", "KS_inf_min",
-                      "recoverable_tilt_deg", "recoverable_first_failure_deg", "linear_gate",
-                      "physical_limit_deg", "recoverable_fraction"}},
-     "box": {... BoxResult.as_dict() ...}}
+Parses the arguments, runs :func:`validate.validation.validate_controller` and prints its
+table, or with ``--json`` only the JSON of :meth:`validate.validation.ValidationReport.as_dict`
+(with ``--pil`` also ``"pil"``: :meth:`validate.deploy.pil.PILResult.as_dict` plus
+``anti_windup``, ``compute_delay_given`` and ``compute_delay_measured``).  With ``--sampled`` the
+nonlinear checks hold U for ``--compute-delay`` after each sample instant; ``--pil`` adds the
+worst step time measured on the simulated ATmega328P
+(:func:`validate.deploy.export.measure_step_time`: the code ``export`` writes at Ts).
 
 With ``--monte-carlo N`` (:mod:`validate.montecarlo`, tolerances from the
 file's ``[tolerance]`` table, see docs/monte_carlo.md) the JSON also has
@@ -42,110 +23,16 @@ from __future__ import annotations
 
 import math
 import sys
-from dataclasses import dataclass
 
 from derive.controllers import load_controller
 from derive.errors import InputError
 from derive.io import dumps_json, progress
-from derive.linearize import linear_plant
 from derive.params import load_parameters
 
-from derive.lti import as_siso
-from validate.closed_loop import ClosedLoopAnalysis, analyze_closed_loop
-from validate.recoverable import RecoveryCase, recovery_cases
-from validate.robustness import BoxResult, robust_stability_box
+from validate.deploy.export import measure_step_time
+from validate.validation import validate_controller
 
-__all__ = ["register", "ValidationCase", "ValidationReport", "validate_controller"]
-
-
-@dataclass(frozen=True)
-class ValidationCase:
-    """Linear analysis, performance limits and recovery of one controller on one load case."""
-
-    case: str
-    linear: ClosedLoopAnalysis
-    S_inf_min: float
-    T_inf_min: float
-    KS_inf_min: float
-    recovery: RecoveryCase
-
-    def as_dict(self):
-        d = self.linear.as_dict()
-        r = self.recovery
-        d.update({"S_inf_min": self.S_inf_min, "T_inf_min": self.T_inf_min, "KS_inf_min": self.KS_inf_min,
-                  "recoverable_tilt_deg": r.recoverable.tilt_deg,
-                  "recoverable_first_failure_deg": r.recoverable.first_failure_deg,
-                  "linear_gate": r.recoverable.linear_gate,
-                  "physical_limit_deg": r.limit.limit_deg, "recoverable_fraction": r.fraction})
-        return d
-
-
-@dataclass(frozen=True)
-class ValidationReport:
-    """Result of :func:`validate_controller`."""
-
-    controller: str
-    source: str
-    order: int
-    parameters: str
-    sampled: bool
-    Ts: float
-    cases: tuple
-    box: BoxResult
-    compute_delay: float = 0.0
-
-    def as_dict(self):
-        return {"controller": self.controller, "source": self.source, "order": self.order,
-                "parameters": self.parameters, "sampled": self.sampled, "Ts": self.Ts,
-                "compute_delay": self.compute_delay,
-                "cases": {c.case: c.as_dict() for c in self.cases}, "box": self.box.as_dict()}
-
-
-def validate_controller(controller, parameter_set=None, name="controller", source="", sampled=False, Ts=0.01,
-                        box_samples=512, seed=0, t_sim=30.0, report_progress=None, compute_delay=0.0):
-    """``rep = validate_controller(K, parameter_set=None, name="R15")``: everything ``flywheel-bike validate`` reports.
-
-    Parameters
-    ----------
-    controller : control.StateSpace
-        e (rad) -> U (V).
-    parameter_set : ParameterSet, optional
-        The paper's parameters by default.
-    name, source : str
-        For the report.
-    sampled, Ts : bool, float
-        Nonlinear checks with the Tustin-sampled controller at Ts.
-    box_samples, seed : int
-        Load-box sampling (:func:`validate.robustness.robust_stability_box`).
-    t_sim : float
-        Simulation horizon of the recoverable-tilt rule (s).
-    report_progress : callable, optional
-        Called with a message before each long step (e.g. derive.io.progress).
-    compute_delay : float
-        Sampled only: U is held for this long (s) after each sample instant.
-
-    Returns
-    -------
-    ValidationReport
-    """
-    from synth.analysis import performance_limits
-
-    as_siso(controller, "controller")
-    ps = load_parameters() if parameter_set is None else parameter_set
-    say = report_progress or (lambda msg: None)
-    say(f"validate {name}: linear analysis on {len(ps.cases)} load cases")
-    linear = []
-    for c in ps.cases:
-        plant = linear_plant(c.parameters, c.name).ss
-        linear.append((analyze_closed_loop(plant, controller, c.name), performance_limits(plant)))
-    recov = recovery_cases(controller, ps, sampled=sampled, t_sim=t_sim, progress=say, compute_delay=compute_delay)
-    say(f"validate {name}: robust stability over the load box ({box_samples} samples)")
-    box = robust_stability_box(controller, nominal=ps.nominal, samples=box_samples, seed=seed)
-    cases = tuple(ValidationCase(lin.case, lin, lim.sensitivity_peak_min, lim.complementary_peak_min,
-                                 lim.effort_min, rec)
-                  for (lin, lim), rec in zip(linear, recov))
-    return ValidationReport(name, source, int(controller.nstates), ps.source, bool(sampled), float(Ts), cases, box,
-                            float(compute_delay))
+__all__ = ["register"]
 
 
 def register(subparsers):
@@ -161,7 +48,8 @@ def register(subparsers):
     p.add_argument("--json", action="store_true", help="print only JSON on stdout")
     p.add_argument("--sampled", action="store_true",
                    help="nonlinear checks with the controller sampled at Ts (Tustin, ZOH) instead of continuous")
-    p.add_argument("--Ts", type=float, default=0.01, help="sampling period in s (default 0.01)")
+    p.add_argument("--ts", "--Ts", dest="ts", type=float, default=0.01,
+                   help="sampling period of --sampled in s (default 0.01, the paper's Arduino loop)")
     p.add_argument("--compute-delay", type=float, default=0.0, dest="compute_delay", metavar="SECONDS",
                    help="with --sampled: time from the sample instant to the new U (sensor read + computation), "
                         "0 <= delay < Ts; default 0")
@@ -237,13 +125,13 @@ def _human(rep):
 def _run(args):
     if args.box_samples < 1:
         raise InputError(f"--box-samples: expected an integer >= 1 but found {args.box_samples}")
-    if not (math.isfinite(args.Ts) and args.Ts > 0):
-        raise InputError(f"--Ts: expected a positive sampling period in s but found {args.Ts}")
+    if not (math.isfinite(args.ts) and args.ts > 0):
+        raise InputError(f"--ts: expected a positive sampling period in s but found {args.ts}")
     delay = args.compute_delay
     if (delay or args.pil) and not args.sampled:
         raise InputError("--compute-delay and --pil apply to the sampled controller: add --sampled")
-    if not (math.isfinite(delay) and 0 <= delay < args.Ts):
-        raise InputError(f"--compute-delay: expected 0 <= delay < Ts = {args.Ts:g} s but found {delay}")
+    if not (math.isfinite(delay) and 0 <= delay < args.ts):
+        raise InputError(f"--compute-delay: expected 0 <= delay < Ts = {args.ts:g} s but found {delay}")
     tools = None
     if args.pil:
         from validate.deploy import pil
@@ -254,21 +142,21 @@ def _run(args):
     if mc is not None:
         from validate import montecarlo
         from validate.engine import check_scheduler
-        montecarlo.check_monte_carlo(ps, args.monte_carlo, args.seed, args.sampled, args.Ts, args.tilt)
+        montecarlo.check_monte_carlo(ps, args.monte_carlo, args.seed, args.sampled, args.ts, args.tilt)
         if args.scheduler is not None:
             check_scheduler(args.scheduler)
         if args.workers is not None and args.workers < 1:
             raise InputError(f"--workers: expected an integer >= 1 but found {args.workers}")
     pil_info = None
     if args.pil:
-        res, scheme = _measure_step(K, ps, args.Ts, tools)
+        res, scheme = measure_step_time(K, ps, args.ts, tools)
         pil_info = {**res.as_dict(), "anti_windup": scheme, "compute_delay_given": delay,
                     "compute_delay_measured": res.step_time_worst}
         delay += res.step_time_worst
-        if delay >= args.Ts:
+        if delay >= args.ts:
             raise InputError(f"--compute-delay {pil_info['compute_delay_given']:g} s plus the measured worst step "
-                             f"{res.step_time_worst:.6g} s = {delay:.6g} s is not below Ts = {args.Ts:g} s")
-    rep = validate_controller(K.ss, ps, name=K.name, source=str(args.controller), sampled=args.sampled, Ts=args.Ts,
+                             f"{res.step_time_worst:.6g} s = {delay:.6g} s is not below Ts = {args.ts:g} s")
+    rep = validate_controller(K.ss, ps, name=K.name, source=str(args.controller), sampled=args.sampled, Ts=args.ts,
                               box_samples=args.box_samples, seed=args.seed, report_progress=progress,
                               compute_delay=delay)
     data = {**rep.as_dict(), **({"pil": pil_info} if pil_info else {})}
@@ -278,7 +166,7 @@ def _run(args):
                               f"{delay:.6g} s = {pil_info['compute_delay_given']:g} s given + "
                               f"{res.step_time_worst:.6g} s measured)" if pil_info else "")
     if mc is not None:
-        study = montecarlo.monte_carlo(K.ss, ps, args.monte_carlo, seed=args.seed, sampled=args.sampled, Ts=args.Ts,
+        study = montecarlo.monte_carlo(K.ss, ps, args.monte_carlo, seed=args.seed, sampled=args.sampled, Ts=args.ts,
                                        tilt_deg=args.tilt, workers=args.workers, scheduler=args.scheduler,
                                        name=K.name, progress=progress, compute_delay=delay)
         sd = study.as_dict()
@@ -291,15 +179,3 @@ def _run(args):
     sys.stdout.write((dumps_json(data) if args.json else text) + "\n")
     return 0
 
-
-def _measure_step(K, ps, Ts, tools):
-    """``res, scheme = _measure_step(K, ps, Ts, tools)``: processor in the loop of the code export writes at Ts."""
-    from validate import deploy
-    from validate.deploy import pil
-    dc = deploy.discretize(K.ss, Ts, "tustin", name=K.name)
-    try:
-        real, scheme = deploy.sos_realization(dc, u_max=ps.nominal.U_max, anti_windup="conditioning"), "conditioning"
-    except InputError:  # conditioning needs D != 0 and minimum-phase zeros; the step without it
-        real, scheme = deploy.sos_realization(dc, u_max=ps.nominal.U_max, anti_windup="none"), "none"
-    progress(f"processor in the loop: {K.name} on the simulated {pil.MCU} (avr-gcc, simavr) ...")
-    return pil.processor_in_the_loop(real, ps, tools=tools), scheme

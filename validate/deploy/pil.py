@@ -60,6 +60,7 @@ from derive.params import ParameterSet, load_parameters
 
 from validate import deploy
 from validate.deploy import codegen
+from validate.simulator import BOARD_SENSOR
 
 __all__ = ["MCU", "F_CPU", "FLASH_BYTES", "RAM_BYTES", "TOOLS", "INSTALL_HINT", "PILError", "AvrSize",
            "PILResult", "find_toolchain", "replay_tilt", "ulp_distance", "measure_size", "run_on_avr",
@@ -102,7 +103,7 @@ def find_toolchain(tools=TOOLS):
 
 # --------------------------------------------------------------------------- the replayed input
 
-def replay_tilt(real, params=None, t_final=DEFAULT_REPLAY_S, sensor=deploy.SensorModel(), case="nominal",
+def replay_tilt(real, params=None, t_final=DEFAULT_REPLAY_S, sensor=BOARD_SENSOR, case="nominal",
                 compute_delay=0.0):
     """``tilt, run = replay_tilt(real)``: the measured tilts of the sampled closed loop, float32.
 
@@ -126,14 +127,10 @@ def replay_tilt(real, params=None, t_final=DEFAULT_REPLAY_S, sensor=deploy.Senso
     fell = np.flatnonzero(~np.isfinite(run.alpha) | (np.abs(run.alpha) > math.pi))
     if fell.size:  # fallen over: alpha[fell[0]] is the first state past the limit, no sample from it
         n = min(n, int(fell[0]))
-    rng = np.random.default_rng(sensor.seed)
-    tilt = np.array([sensor.measure(a, rng) for a in run.alpha[:n]], np.float32)
+    noise = sensor.noise(1, n)[0]  # the simulator's draws, in its order
+    tilt = np.array([sensor.measure(a, w) for a, w in zip(run.alpha[:n], noise)], np.float32)
     u, _ = deploy.simulate_float32(real, tilt)
-    u = u.astype(float)
-    if sensor.pwm_levels:
-        q = real.u_max / sensor.pwm_levels
-        u = np.round(u / q) * q
-    u = np.clip(u, -real.u_max, real.u_max)
+    u = np.array([sensor.actuate(float(v), real.u_max) for v in u])
     if not np.array_equal(u, run.u[:n]):
         k = int(np.flatnonzero(u != run.u[:n])[0])
         raise PILError(f"cannot recover the measured tilt of the sampled closed loop: at step {k} the "
@@ -510,7 +507,7 @@ class PILResult:
         ])
 
 
-def processor_in_the_loop(real, params=None, t_final=DEFAULT_REPLAY_S, sensor=deploy.SensorModel(),
+def processor_in_the_loop(real, params=None, t_final=DEFAULT_REPLAY_S, sensor=BOARD_SENSOR,
                           case="nominal", compute_delay=0.0, tools=None):
     """``res = processor_in_the_loop(real)``: build, fit, replay on the simulated ATmega328P, compare.
 
@@ -520,7 +517,7 @@ def processor_in_the_loop(real, params=None, t_final=DEFAULT_REPLAY_S, sensor=de
     params : ParameterSet, optional (the paper's values by default)
     t_final : float
         Seconds of the sampled closed loop replayed (default 6 s: 600 steps at 10 ms).
-    sensor : validate.deploy.SensorModel
+    sensor : validate.simulator.SensorModel
     case : str, the load case of the replay
     compute_delay : float, s, the delay of the simulated closed loop that makes the replay
     tools : dict, optional (default :func:`find_toolchain`)

@@ -15,7 +15,7 @@ Controllers assessed
 Each is checked on the derived load cases (from the parameter file) and on
 the paper's printed plants, eqs. (36)–(40) (closed-loop poles of the full
 interconnection); the checks of the derived cases (load box, recoverable
-tilt, physical limit) are the same for every controller (:func:`validate.cli.validate_cmd.validate_controller`).
+tilt, physical limit) are the same for every controller (:func:`validate.validation.validate_controller`).
 """
 
 from __future__ import annotations
@@ -25,12 +25,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from validate.cli.derive_cmd import derive_report
 from derive.controllers import paper_controller
 from derive.lti import hinf_norm
 from derive.io import progress as _stderr
 from derive.linearize import linear_plant
 from derive.paper import PRINTED_PLANTS
+from derive.summary import derive_report
 from reduce import reduce as reduce_controller
 from reduce.paper_tables import compare_with_paper as compare_tables
 from synth.analysis import parity_interlacing, performance_limits
@@ -39,9 +39,9 @@ from synth.fixed import fixed_structure_search, plant_optima
 from synth.weights import default_weights, weighted_objective
 
 from validate.closed_loop import analyze_closed_loop
-from validate.cli.validate_cmd import validate_controller
 from validate.deploy import deployment_study, discretize, sampled_closed_loop
 from validate.engine import default_workers, executor
+from validate.validation import validate_controller
 
 __all__ = ["ControllerUnderTest", "ControllerVerdict", "RunReport", "run_pipeline", "PAPER_SET",
            "REDUCTION_SET"]
@@ -69,7 +69,7 @@ class ControllerUnderTest:
 class ControllerVerdict:
     """Everything measured for one controller.
 
-    ``validation`` is the :class:`validate.cli.validate_cmd.ValidationReport` of
+    ``validation`` is the :class:`validate.validation.ValidationReport` of
     ``flywheel-bike validate`` (derived load cases, recoverable tilt, load
     box); ``printed_cases`` adds the paper's printed plants.
     """
@@ -141,7 +141,7 @@ class RunReport:
         return next(v for v in self.verdicts if v.controller.key == key)
 
     def fixed_targets(self, order=2):
-        """Issue 6's targets for the fixed-structure controller of ``order``: (target, bar, measured, met)."""
+        """The design targets of the fixed-structure controller of ``order``: (target, bar, measured, met)."""
         v = self.verdict(f"fixed:{order}")
         fx = next(r for r in self.fixed if r.order == order)
         bound = max(o.gamma for o in self.plant_optima)
@@ -170,7 +170,7 @@ def _count_real_rhp(ss):
 def assess(controller, parameter_set, weights, progress=None):
     """``verdict = assess(controller, parameter_set, weights)``: the checks of one controller.
 
-    Runs :func:`validate.cli.validate_cmd.validate_controller` (what ``flywheel-bike
+    Runs :func:`validate.validation.validate_controller` (what ``flywheel-bike
     validate`` reports) and adds the printed plants and the weighted
     mixed-sensitivity level γ on every derived load case.
     """

@@ -210,7 +210,7 @@ def render_markdown(report, claims, figure_list, timings=None):
                        "yes" if r.certified else "no", "yes" if r.load_box_stable else "no",
                        _num(r.ks_norm_nominal, ".4g"), _num(r.minimal_effort_bound, ".4g")) for r in report.fixed]), ""]
         if any(r.order == 2 for r in report.fixed):
-            L += ["", "Targets of issue 6 for order 2 (lower bound of any single controller: the largest per-plant "
+            L += ["", "Design targets of the fixed-structure search for order 2 (lower bound of any single controller: the largest per-plant "
                   "full-order optimum, " + ", ".join(f"{o.name} {o.gamma:.4g}" for o in report.plant_optima) + "):", ""]
             L += [_table(("target", "bar", "measured", "met"),
                          [(t, b, m, "yes" if ok else "**no**") for t, b, m, ok in report.fixed_targets(2)]), ""]

@@ -1,0 +1,48 @@
+"""The vehicle's models as one plain record: every load case and the comparison with the paper.
+
+``data = derive_report(load_parameters())`` is the data that ``flywheel-bike derive --json``
+prints and the ``derive`` section of the run report: per load case the transfer-function
+coefficients, the state-space matrices and the poles of the linear plant
+(:func:`derive.linearize.linear_plant`), and the comparison of the derived coefficients with
+the paper's eqs. (36)-(40) (:func:`derive.paper.compare_with_paper`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from derive.linearize import PRINTED_B_ERRATA, linear_plant, tf_coefficients
+from derive.paper import COEFFICIENT_TOLERANCE, compare_with_paper
+
+__all__ = ["derive_report"]
+
+
+def derive_report(parameter_set):
+    """The data of ``flywheel-bike derive`` as a plain dict (JSON schema of the CLI)."""
+    cases = {}
+    for case in parameter_set.cases:
+        plant = linear_plant(case.parameters, case.name)
+        num, den = tf_coefficients(plant.ss)
+        poles = np.linalg.eigvals(plant.ss.A)
+        poles = poles[np.lexsort((poles.imag, -poles.real))]
+        cases[case.name] = {
+            "description": case.description,
+            "num": num.tolist(), "den": den.tolist(),
+            "A": np.asarray(plant.ss.A).tolist(), "B": np.asarray(plant.ss.B).tolist(),
+            "C": np.asarray(plant.ss.C).tolist(), "D": np.asarray(plant.ss.D).tolist(),
+            "poles": [[float(p.real), float(p.imag)] for p in poles],
+        }
+    comparison = []
+    for c in compare_with_paper(parameter_set):
+        entry = {
+            "case": c.case, "source": c.source, "printed_num": list(c.printed_num),
+            "printed_den": list(c.printed_den), "derived_num": list(c.derived_num),
+            "derived_den": list(c.derived_den), "relative_errors": list(c.relative_errors),
+            "max_relative_error": c.max_relative_error, "tolerance": COEFFICIENT_TOLERANCE,
+            "reproduces": c.reproduces,
+        }
+        if c.fit is not None:
+            entry["fit"] = {k: getattr(c.fit, k) for k in c.fit.__dataclass_fields__}
+        comparison.append(entry)
+    return {"parameters": parameter_set.source, "cases": cases, "paper_comparison": comparison,
+            "printed_eq13_errata": list(PRINTED_B_ERRATA)}

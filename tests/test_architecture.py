@@ -1,0 +1,91 @@
+"""The imports point one way (ARCHITECTURE.md): derive <- synth, reduce <- validate; only validate.cli is CLI.
+
+Checked on the sources with ``ast`` (every import statement, also those inside functions), so a
+lazy import cannot hide a dependency.
+"""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("derive", "synth", "reduce", "validate")
+
+#: package -> top-level packages it must not import
+FORBIDDEN = {"derive": {"synth", "reduce", "validate"}, "synth": {"reduce", "validate"},
+             "reduce": {"synth", "validate"}, "validate": set()}
+
+
+def _module_name(path, root=ROOT):
+    parts = list(path.relative_to(root).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def _imports(path, root=ROOT):
+    """Absolute names of every module imported by the file at ``path``."""
+    module = _module_name(path, root)
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                yield node.lineno, alias.name
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[:len(package.split(".")) - node.level + 1]
+                name = ".".join(base + ([node.module] if node.module else []))
+            else:
+                name = node.module
+            yield node.lineno, name
+            for alias in node.names:  # ``from validate import cli`` imports validate.cli
+                yield node.lineno, f"{name}.{alias.name}"
+        elif (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+              and node.func.attr == "import_module" and node.args and isinstance(node.args[0], ast.Constant)):
+            yield node.lineno, node.args[0].value
+
+
+def _violations(root=ROOT):
+    out = []
+    for path in (p for pkg in PACKAGES for p in sorted((root / pkg).rglob("*.py"))):
+        module = _module_name(path, root)
+        top = module.split(".")[0]
+        in_cli = module == "validate.cli" or module.startswith("validate.cli.")
+        for line, name in _imports(path, root):
+            first = name.split(".")[0]
+            where = f"{path.relative_to(root).as_posix()}:{line} imports {name}"
+            if first in FORBIDDEN[top]:
+                out.append(where)
+            elif not in_cli and (name == "validate.cli" or name.startswith("validate.cli.")):
+                out.append(where)
+    return out
+
+
+def test_imports_point_one_way():
+    assert _violations() == []
+
+
+def test_the_checker_sees_relative_lazy_and_dynamic_imports(tmp_path):
+    for pkg in PACKAGES:
+        (tmp_path / pkg).mkdir()
+    (tmp_path / "derive" / "probe.py").write_text(
+        "def f():\n    from synth import api\n    import importlib\n"
+        "    importlib.import_module('validate.cli')\n", encoding="utf-8")
+    (tmp_path / "synth" / "probe.py").write_text("from validate.report import pipeline\n", encoding="utf-8")
+    (tmp_path / "validate" / "report").mkdir()
+    (tmp_path / "validate" / "report" / "probe.py").write_text("from ..cli import main\n", encoding="utf-8")
+    (tmp_path / "validate" / "cli").mkdir()
+    (tmp_path / "validate" / "cli" / "ok.py").write_text("from . import derive_cmd\nimport synth\n",
+                                                          encoding="utf-8")
+    assert _violations(tmp_path) == [
+        "derive/probe.py:2 imports synth", "derive/probe.py:2 imports synth.api",
+        "derive/probe.py:4 imports validate.cli", "synth/probe.py:1 imports validate.report",
+        "synth/probe.py:1 imports validate.report.pipeline", "validate/report/probe.py:1 imports validate.cli",
+        "validate/report/probe.py:1 imports validate.cli.main"]
+
+
+def test_relative_imports_resolve():
+    names = [n for _, n in _imports(ROOT / "validate" / "recoverable.py")]
+    assert "validate.simulator" in names and "validate.closed_loop" in names
