@@ -87,5 +87,5 @@ def test_the_checker_sees_relative_lazy_and_dynamic_imports(tmp_path):
 
 
 def test_relative_imports_resolve():
-    names = [n for _, n in _imports(ROOT / "validate" / "recoverable.py")]
-    assert "validate.simulator" in names and "validate.closed_loop" in names
+    names = [n for _, n in _imports(ROOT / "validate" / "recoverable.py")]   # from .simulator import ...
+    assert "validate.simulator" in names and "validate.simulator.ClosedLoopSimulator" in names
