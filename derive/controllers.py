@@ -113,8 +113,8 @@ import control as ct
 import numpy as np
 import scipy.linalg
 
-from .errors import ControllerSpecError
-from .io import atomic_write_text, dumps_json
+from .errors import ControllerSpecError, InputError
+from .io import atomic_write_text, decode_utf8, dumps_json, input_file_problem
 from .lti import as_siso, freqresp, frequency_points, ss_zpk
 
 __all__ = [
@@ -185,7 +185,10 @@ def _thaw(obj):
 
 def _number(x, where):
     if isinstance(x, bool) or not isinstance(x, (int, float)):
-        raise ControllerSpecError(f"{where}: expected a finite number but found {x!r}")
+        raise ControllerSpecError(f"{where}: expected a finite number but found {x!r:.60}")
+    if isinstance(x, int) and abs(x) > float(np.finfo(float).max):
+        raise ControllerSpecError(f"{where}: expected a number within the float range (|x| <= "
+                                  f"{np.finfo(float).max:.3g}) but found an integer of {len(str(abs(x)))} digits")
     x = float(x)
     if not math.isfinite(x):
         raise ControllerSpecError(f"{where}: expected a finite number but found {x!r}")
@@ -271,6 +274,12 @@ def _split_roots(roots, what):
     return real, upper[np.argsort(np.abs(upper))]
 
 
+#: Two real poles share a second-order section only if their magnitudes are within this ratio:
+#: the companion form of (s - a)(s - b) has entries a + b and a b, and its eigenvalues are
+#: accurate to about eps max|a|, |b|, so a smaller pole below eps times the larger is lost.
+_PAIR_RATIO_MAX = 1e6
+
+
 def _sections(zeros, poles):
     """Pair zeros with poles into sections (den factor deg <= 2, num deg <= den deg)."""
     pr, pc = _split_roots(poles, "poles")
@@ -280,6 +289,11 @@ def _sections(zeros, poles):
         secs.append({"den": [p, p.conjugate()], "num": []})
     pr = list(pr)
     while len(pr) >= 2:
+        a, b = pr[0], pr[1]
+        if a != 0 and b != 0 and max(abs(a), abs(b)) > _PAIR_RATIO_MAX * min(abs(a), abs(b)):
+            # the companion form of (s - a)(s - b) would round the smaller pole away
+            secs.append({"den": [complex(pr.pop(0))], "num": []})
+            continue
         secs.append({"den": [complex(pr.pop(0)), complex(pr.pop(0))], "num": []})
     if pr:
         secs.append({"den": [complex(pr.pop())], "num": []})
@@ -374,7 +388,16 @@ def tf_to_ss(num, den, where="transfer function"):
         raise ControllerSpecError(
             f"{where}: non-proper transfer function: numerator degree {len(num) - 1} > "
             f"denominator degree {len(den) - 1} (expected a proper controller)")
-    poles = np.roots(den)
+    try:
+        with np.errstate(all="ignore"):
+            poles = np.roots(den)
+    except (ValueError, np.linalg.LinAlgError):  # the companion matrix overflows
+        poles = np.array([np.inf])
+    if not np.all(np.isfinite(poles)):
+        raise ControllerSpecError(
+            f"{where}: den: the leading coefficient {den[0]:.3g} is too small relative to the others "
+            f"(largest {np.max(np.abs(den)):.3g}): a pole lies beyond the float range (expected "
+            f"|den[0]| / max|den| above {np.finfo(float).tiny / np.finfo(float).eps:.3g})")
     poles = np.concatenate([poles, np.zeros(len(den) - 1 - len(poles))])
     if num[0] == 0:
         zeros, gain = np.zeros(0), 0.0
@@ -548,17 +571,29 @@ def load_controller(spec):
     if text_spec.startswith("paper:"):
         return paper_controller(text_spec[len("paper:"):])
     path = Path(spec)
-    if not path.is_file():
+    problem = input_file_problem(path)  # os.stat before opening: a FIFO must not block
+    if problem == "cannot read the file: not found":
         raise ControllerSpecError(
             f"controller file not found: {text_spec} (expected a JSON controller file or "
             f"paper:NAME with NAME in {list(PAPER_CONTROLLER_NAMES)})")
+    if problem:
+        raise ControllerSpecError(f"controller file {text_spec}: {problem}")
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
+        text = decode_utf8(path.read_bytes(), text_spec)
+        data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise ControllerSpecError(f"{text_spec}: invalid JSON: {exc}") from None
-    except UnicodeDecodeError as exc:
-        raise ControllerSpecError(f"{text_spec}: not a UTF-8 text file: {exc}") from None
-    return controller_from_dict(data, source=text_spec)
+    except InputError as exc:
+        raise ControllerSpecError(str(exc)) from None
+    except OSError as exc:
+        raise ControllerSpecError(f"{text_spec}: cannot read the file: {exc.strerror or exc}") from None
+    except RecursionError:
+        raise ControllerSpecError(f"{text_spec}: invalid controller file: JSON nested too deeply to read "
+                                  f"(expected one object of matrices and coefficient lists)") from None
+    try:
+        return controller_from_dict(data, source=text_spec)
+    except RecursionError:
+        raise ControllerSpecError(f"{text_spec}: metadata nested too deeply (expected a few levels)") from None
 
 
 def controller_to_dict(ss, metadata=None, name=None):

@@ -20,12 +20,14 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+import sys
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from .errors import ParameterError
+from .errors import InputError, ParameterError
+from .io import decode_utf8, input_file_problem
 from .tolerance import NO_TOLERANCES, tolerances_from_dict
 
 __all__ = [
@@ -38,6 +40,9 @@ __all__ = [
     "load_parameters",
     "parameters_from_dict",
     "default_parameters_path",
+    "conditioning_problems",
+    "E_RATIO_MIN",
+    "ENTRY_MAX",
 ]
 
 #: Parameters that enter the equations of motion, in the order of the
@@ -100,6 +105,7 @@ class VehicleParameters:
         data = self.as_dict()
         data.update(changes)
         problems = _check_values(data, "parameters")
+        problems = problems or _physical_problems(data, "parameters")
         if problems:
             raise ParameterError(problems, "<replace>")
         return VehicleParameters(**{k: float(v) for k, v in data.items()})
@@ -170,19 +176,35 @@ def load_parameters(path=None):
     """
     path = default_parameters_path() if path is None else Path(path)
     source = str(path)
+    problem = input_file_problem(path)  # os.stat first: a FIFO must not block
+    if problem:
+        raise ParameterError([problem], source)
     try:
-        text = path.read_text(encoding="utf-8")
+        data = decode_utf8(path.read_bytes(), "the file")
+    except InputError as exc:
+        raise ParameterError([str(exc)], source) from None
     except OSError as exc:
         raise ParameterError([f"cannot read the file: {exc.strerror or exc}"], source) from None
     try:
-        data = tomllib.loads(text)
+        data = tomllib.loads(data)
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError([f"not valid TOML: {exc}"], source) from None
+    except RecursionError:
+        raise ParameterError(["not valid TOML: nested too deeply to parse"], source) from None
     return parameters_from_dict(data, source)
 
 
 def _is_number(v):
     return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _is_finite_number(v):
+    """A number that converts to a finite float (huge TOML integers do not)."""
+    if not _is_number(v):
+        return False
+    if isinstance(v, int):
+        return abs(v) <= sys.float_info.max
+    return math.isfinite(v)
 
 
 def _check_values(values, where, required=True):
@@ -201,7 +223,10 @@ def _check_values(values, where, required=True):
         v = values[key]
         if not _is_number(v):
             problems.append(f"{where}.{key}: expected a number but found {type(v).__name__} {v!r}")
-        elif not math.isfinite(v):
+        elif isinstance(v, int) and not _is_finite_number(v):
+            problems.append(f"{where}.{key}: expected a number within the float range (|x| <= "
+                            f"{sys.float_info.max:.3g}) but found an integer of {len(str(abs(v)))} digits")
+        elif not _is_finite_number(v):
             problems.append(f"{where}.{key}: expected a finite number but found {v!r}")
         elif v <= 0:
             problems.append(f"{where}.{key}: {_WHAT[key]} must be positive but found {v!r}")
@@ -210,13 +235,83 @@ def _check_values(values, where, required=True):
 
 def _physical_problems(values, where):
     """E - I_f > 0 (the inertia about the ground contact seen by the tilt)."""
-    if not all(_is_number(values.get(k)) and math.isfinite(values[k]) for k in DYNAMIC_PARAMETER_NAMES):
+    if not all(_is_finite_number(values.get(k)) and values[k] > 0 for k in DYNAMIC_PARAMETER_NAMES):
         return []
-    e_minus_if = values["m_b"] * values["h_b"] ** 2 + values["m_f"] * values["h_f"] ** 2 + values["I_b"]
-    if e_minus_if <= 0:
-        return [f"{where}: physically impossible, E - I_f = m_b h_b^2 + m_f h_f^2 + I_b must be positive "
-                f"but found {e_minus_if!r}"]
-    return []
+    return conditioning_problems({k: float(values[k]) for k in DYNAMIC_PARAMETER_NAMES}, where)
+
+
+#: Smallest (E - I_f)/E accepted.  The nonlinear model's mass matrix [[E, I_f], [I_f, I_f]] has the
+#: determinant I_f (E - I_f), formed by cancellation: its relative rounding error is about
+#: eps E/(E - I_f), i.e. <= 2.2e-10 (ten significant digits kept) at this bound.
+E_RATIO_MIN = 1e-6
+#: Largest magnitude accepted for an entry of the linear model's A and B (SI units, eq. (13) with the
+#: derived B).  Beyond it the plant's rates exceed 1e6 1/s, six decades above the 10 ms sampling and
+#: two above the 1e4 rad/s at which the simulator residualises fast modes, and the polynomial
+#: coefficients of the transfer function lose the plant's structure (zero at s = 0, relative degree 2).
+ENTRY_MAX = 1e6
+
+
+def _model_terms(v):
+    """E - I_f, E and F (section 2.2), by products only (no ``**``, which raises on overflow)."""
+    D = v["m_b"] * v["h_b"] * v["h_b"] + v["m_f"] * v["h_f"] * v["h_f"] + v["I_b"]
+    return D, D + v["I_f"], v["m_b"] * v["h_b"] + v["m_f"] * v["h_f"]
+
+
+def _entries(v, D, E, F):
+    """The non-trivial entries of A and B (eq. (13), derived B): (label, formula, parameters, value).
+
+    Divisions one at a time, each by a positive number, so that no product underflows to 0.
+    """
+    k, Tm, Te, R, If, g = (v[n] for n in ("k", "T_m", "T_e", "R", "I_f", "g"))
+    dpar = ("m_b", "h_b", "m_f", "h_f", "I_b")
+    return [
+        ("A[1][0]", "F g/(E - I_f)", ("m_b", "h_b", "m_f", "h_f", "g", "I_b"), F * g / D),
+        ("A[1][2]", "k T_m T_e/(R (E - I_f))", ("k", "T_m", "T_e", "R") + dpar, k * Tm * Te / R / D),
+        ("A[2][2]", "k T_m T_e E/(I_f R (E - I_f))", ("k", "T_m", "T_e", "I_f", "R") + dpar,
+         k * Tm * Te / R / D * (E / If)),
+        ("B[1]", "k T_m/(R (E - I_f))", ("k", "T_m", "R") + dpar, k * Tm / R / D),
+        ("B[2]", "k T_m E/(I_f R (E - I_f))", ("k", "T_m", "I_f", "R") + dpar, k * Tm / R / D * (E / If)),
+    ]
+
+
+def conditioning_problems(values, where="parameters"):
+    """Numerical conditioning of a parameter set, each problem naming the parameters responsible.
+
+    Checks, on finite positive ``values`` (a mapping of the dynamic
+    parameters): E - I_f = m_b h_b^2 + m_f h_f^2 + I_b a normal float
+    (>= 2.2e-308) and at least :data:`E_RATIO_MIN` times E (a flywheel
+    inertia that dwarfs the vehicle's makes the tilt equation singular);
+    every intermediate finite (the float range); every entry of A and B of
+    eq. (13) at most :data:`ENTRY_MAX` in magnitude.
+
+    Returns
+    -------
+    list of str
+        Empty when fine.
+    """
+    v = values
+    shown = lambda names: ", ".join(f"{n} = {v[n]:.3g}" for n in names)  # noqa: E731
+    D, E, F = _model_terms(v)
+    problems = []
+    dpar = ("m_b", "h_b", "m_f", "h_f", "I_b")
+    if not (math.isfinite(D) and math.isfinite(E) and math.isfinite(F)):
+        return [f"{where}: E = m_b h_b^2 + m_f h_f^2 + I_b + I_f or F = m_b h_b + m_f h_f overflows the "
+                f"float range ({shown(dpar + ('I_f',))})"]
+    if D < sys.float_info.min:
+        return [f"{where}: E - I_f = m_b h_b^2 + m_f h_f^2 + I_b = {D:.3g} kg m^2 underflows the float range "
+                f"(expected >= {sys.float_info.min:.3g}; {shown(dpar)})"]
+    if D < E_RATIO_MIN * E:
+        problems.append(
+            f"{where}: the tilt equation is near-singular: (E - I_f)/E = {D / E:.3g} < {E_RATIO_MIN:g} "
+            f"(I_f = {v['I_f']:.3g} kg m^2 dwarfs E - I_f = m_b h_b^2 + m_f h_f^2 + I_b = {D:.3g} kg m^2; "
+            f"expected the flywheel inertia I_f below 1e6 x (E - I_f))")
+    for label, formula, names, value in _entries(v, D, E, F):
+        if not math.isfinite(value) or abs(value) > ENTRY_MAX:
+            val = "overflows the float range" if not math.isfinite(value) else f"= {value:.3g}"
+            problems.append(
+                f"{where}: linear model entry {label} = {formula} {val}, beyond {ENTRY_MAX:g} "
+                f"(SI units; the numerics of the plant are unreliable there): {shown(names)}")
+    return problems
 
 
 def parameters_from_dict(data, source="<dict>"):
@@ -271,7 +366,7 @@ def parameters_from_dict(data, source="<dict>"):
         overrides = {k: v for k, v in case.items() if k not in ("name", "description")}
         problems += _check_values(overrides, where, required=False)
         merged = {**base, **overrides}
-        if not _check_values(base, "parameters"):
+        if not _check_values(base, "parameters") and not _check_values(overrides, where, required=False):
             problems += _physical_problems(merged, where)
         parsed_cases.append((name, desc, overrides))
     tolerance, tol_problems = tolerances_from_dict(data.get("tolerance"), PARAMETER_NAMES)

@@ -15,6 +15,7 @@ import importlib.metadata
 import sys
 
 from derive.errors import FlywheelBikeError
+from validate.parallel import stop_on_signals
 
 __all__ = ["main", "build_parser", "version"]
 
@@ -63,13 +64,18 @@ def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        status = args.func(args)
+        with stop_on_signals():
+            status = args.func(args)
     except FlywheelBikeError as exc:
         print(f"flywheel-bike {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"flywheel-bike {args.command}: interrupted", file=sys.stderr)
         return 130
+    except SystemExit as exc:  # SIGTERM, raised by stop_on_signals
+        if exc.code == 143:
+            print(f"flywheel-bike {args.command}: terminated", file=sys.stderr)
+        raise
     return int(status or 0)
 
 

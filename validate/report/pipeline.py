@@ -27,7 +27,7 @@ import numpy as np
 
 from derive.controllers import paper_controller
 from derive.lti import hinf_norm
-from derive.io import progress as _stderr
+from derive.io import Heartbeat, progress as _stderr
 from derive.linearize import linear_plant
 from derive.paper import PRINTED_PLANTS
 from derive.summary import derive_report
@@ -162,6 +162,12 @@ class RunReport:
         )
 
 
+def _named(ss, name):
+    """``ss`` under an explicit name (python-control's automatic "sys[N]" differs between runs)."""
+    import control as ct
+    return ct.ss(ss.A, ss.B, ss.C, ss.D, name=name)
+
+
 def _count_real_rhp(ss):
     poles = np.linalg.eigvals(np.asarray(ss.A)) if ss.nstates else np.array([])
     tol = 1e-9 * max(1.0, float(np.max(np.abs(poles)))) if poles.size else 0.0
@@ -210,10 +216,18 @@ def run_pipeline(parameter_set, progress=_stderr, fixed_orders=FIXED_ORDERS, wor
     timings = []
     say = progress or (lambda _msg: None)
 
+    heartbeat = Heartbeat(say)
+
     def stage(name):
         timings.append((name, time.perf_counter()))
+        heartbeat.track(name)
         say(f"[run] {name} ...")
 
+    with heartbeat:
+        return _run_stages(parameter_set, fixed_orders, workers, timings, say, stage, heartbeat)
+
+
+def _run_stages(parameter_set, fixed_orders, workers, timings, say, stage, heartbeat):
     stage("derive")
     derived = derive_report(parameter_set)
     nominal_plant = linear_plant(parameter_set.nominal, "nominal").ss
@@ -246,6 +260,9 @@ def run_pipeline(parameter_set, progress=_stderr, fixed_orders=FIXED_ORDERS, wor
     stage(f"fixed-structure search (orders {', '.join(map(str, fixed_orders))}), validation of every controller "
           f"on {len(parameter_set.cases)} load cases and {len(PRINTED_PLANTS)} printed plants, deployment at "
           f"Ts = 10 ms ({engine})")
+    futures = []
+    heartbeat.track(f"validation of every controller on {len(parameter_set.cases)} load cases",
+                    lambda: (sum(f.done() for f in futures), len(futures)), unit="jobs (one controller each)")
     with executor(workers, scheduler) as pool:
         fixed_jobs = [pool.submit(fixed_structure_search, parameter_set, order=n, weights=weights, seed=0)
                       for n in fixed_orders]
@@ -254,13 +271,17 @@ def run_pipeline(parameter_set, progress=_stderr, fixed_orders=FIXED_ORDERS, wor
         from validate.report.front import front_section
         front_job = pool.submit(front_section, parameter_set,
                                 tuple((k.key, k.ss) for k in controllers if k.origin in ("paper", "reduced")))
+        futures += fixed_jobs + [j for _, j in jobs] + [ncfmr_job]
         fixed = tuple(f.result() for f in fixed_jobs)
         say("[run]   fixed-structure search done")
         fixed_controllers = [ControllerUnderTest(f"fixed:{r.order}", "fixed", r.order, r.controller,
                                                  f"fixed-structure order {r.order} ({r.approach})") for r in fixed]
+        n_first = len(jobs)
         jobs += [(k, pool.submit(assess, k, parameter_set, weights)) for k in fixed_controllers]
-        fixed2_job = next((pool.submit(deployment_study, k.ss, prewarp=None, params=parameter_set)
+        fixed2_job = next((pool.submit(deployment_study, _named(k.ss, "fixed_2"), prewarp=None,
+                                       params=parameter_set)
                            for k in fixed_controllers if k.key == "fixed:2"), None)
+        futures += [j for _, j in jobs[n_first:]] + ([fixed2_job] if fixed2_job is not None else [])
         verdicts = []
         for k, job in jobs:
             verdicts.append(job.result())

@@ -12,6 +12,7 @@ machine give the same file.
 from __future__ import annotations
 
 import math
+import os
 import shutil
 import tempfile
 from pathlib import Path
@@ -260,7 +261,7 @@ def write_run_outputs(report, claims, out_dir, timings=None):
     """Write ``results.json``, ``report.md`` and ``figures/`` atomically into ``out_dir``."""
     out_dir = Path(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
-    build = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.build-", dir=out_dir.parent))
+    build = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.build-{os.getpid()}-", dir=out_dir.parent))
     try:
         fig_list = _figures(report, build / "figures")
         atomic_write_text(build / "results.json", dumps_json(results_dict(report, claims)) + "\n")
