@@ -17,6 +17,7 @@ __all__ = [
     "AssumptionError",
     "InfeasibleError",
     "ReductionError",
+    "collect_errors",
 ]
 
 
@@ -67,3 +68,25 @@ class InfeasibleError(FlywheelBikeError, ValueError):
 
 class ReductionError(InputError):
     """A model-reduction request cannot be honoured (order, stability, ...)."""
+
+
+def collect_errors(*calls):
+    """``a, b = collect_errors(load_a, load_b)``: run every call, report every failure at once.
+
+    Each call takes no argument.  If exactly one raises a
+    :class:`FlywheelBikeError`, that error is re-raised unchanged; if several
+    do, one :class:`InputError` lists all their messages, so that a bad
+    controller file and a bad parameter file are reported together.
+    """
+    results, errors = [], []
+    for call in calls:
+        try:
+            results.append(call())
+        except FlywheelBikeError as exc:
+            errors.append(exc)
+            results.append(None)
+    if len(errors) == 1:
+        raise errors[0]
+    if errors:
+        raise InputError(f"{len(errors)} inputs are invalid:\n" + "\n".join(f"* {e}" for e in errors))
+    return results

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from derive.controllers import Controller, load_controller
-from derive.errors import ReductionError
+from derive.errors import ReductionError, collect_errors
 
 from .balancmr import balancmr
 from .bstmr import bstmr
@@ -71,17 +71,20 @@ def run_reduce(spec, method, order, **options):
     ``options`` (``eps``, ``imaginary_axis``, ``alpha``, ``beta``) that are None are
     dropped; the others go to the method, which rejects those it does not take.
     """
-    if method not in METHODS:
-        raise ReductionError(
-            f"--method: unknown reduction method {method!r}; expected one of {', '.join(METHODS)}")
-    try:
-        n = int(str(order), 10)
-    except ValueError:
-        raise ReductionError(f"--order: expected an integer but found {order!r}") from None
+    def check_arguments():
+        if method not in METHODS:
+            raise ReductionError(
+                f"--method: unknown reduction method {method!r}; expected one of {', '.join(METHODS)}")
+        try:
+            n = int(str(order), 10)
+        except ValueError:
+            raise ReductionError(f"--order: expected an integer but found {order!r}") from None
+        for key, val in options.items():
+            if isinstance(val, float) and not np.isfinite(val):
+                raise ReductionError(f"--{key.replace('_', '-')}: expected a finite number but found {val}")
+        return n
+
     options = {k: v for k, v in options.items() if v is not None}
-    for key, val in options.items():
-        if isinstance(val, float) and not np.isfinite(val):
-            raise ReductionError(f"--{key.replace('_', '-')}: expected a finite number but found {val}")
-    K = load_controller(spec)
+    n, K = collect_errors(check_arguments, lambda: load_controller(spec))  # every problem at once
     Kr, res = reduce(K.ss, n, method=method, **options)
     return K, Kr, res

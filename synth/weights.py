@@ -320,10 +320,14 @@ def check_weights_feasible(G, weights, gamma_max=1.0):
     bad = {k: v for k, v in gamma_lower_bounds(G, weights).items() if v >= gamma_max}
     if bad:
         txt = "; ".join(f"{k} = {v:.4g}" for k, v in bad.items())
+        hint = ""
+        if any(k.startswith("W_KS") for k in bad):
+            hint = (f"; the effort bound comes from U_max = {weights.u_max:.4g} V (parameter U_max: W_KS ~ "
+                    f"tilt_scale/U_max), so a larger U_max, or a smaller tilt_scale, is needed")
         raise AssumptionError(f"weights infeasible: every stabilising controller has gamma >= "
                               f"{max(bad.values()):.4g} >= {gamma_max:g} because {txt} "
                               f"(S(0) = 1 from the zero at s = 0, T(p) = 1 at the unstable pole, "
-                              f"||KS|| >= 1/|G_s(p)|); expected each below {gamma_max:g}")
+                              f"||KS|| >= 1/|G_s(p)|); expected each below {gamma_max:g}{hint}")
 
 
 def generalized_plant(G, weights):

@@ -19,6 +19,20 @@ from validate.parallel import stop_on_signals
 
 __all__ = ["main", "build_parser", "version"]
 
+
+def _numeric_errors():
+    import numpy as np
+    errors = [OverflowError, FloatingPointError, ZeroDivisionError, RecursionError, np.linalg.LinAlgError]
+    try:
+        from slycot.exceptions import SlycotError
+        errors.append(SlycotError)
+    except ImportError:  # pragma: no cover - slycot is a dependency
+        pass
+    return tuple(errors)
+
+
+_NUMERIC_ERRORS = _numeric_errors()
+
 # (module, function) pairs; each function takes the subparsers object and adds
 # one or more subcommands whose ``func`` attribute runs them.
 _REGISTRARS = [
@@ -72,6 +86,13 @@ def main(argv=None):
     except KeyboardInterrupt:
         print(f"flywheel-bike {args.command}: interrupted", file=sys.stderr)
         return 130
+    except _NUMERIC_ERRORS as exc:  # inputs that passed validation but break the numerics
+        inputs = ", ".join(f"--{k} {v}" for k, v in sorted(vars(args).items())
+                           if k in ("params", "controller") and v) or "the default inputs"
+        print(f"flywheel-bike {args.command}: error: the computation failed numerically on {inputs} "
+              f"({type(exc).__name__}: {exc}); the values are outside the range the numerical methods "
+              f"handle (expected a physically plausible vehicle and controller)", file=sys.stderr)
+        return 2
     except SystemExit as exc:  # SIGTERM, raised by stop_on_signals
         if exc.code == 143:
             print(f"flywheel-bike {args.command}: terminated", file=sys.stderr)

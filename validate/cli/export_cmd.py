@@ -15,9 +15,14 @@ from __future__ import annotations
 
 import sys
 
-from derive.io import dumps_json
+import numpy as np
+
+from derive.errors import InputError, collect_errors
+from derive.io import check_output_path, dumps_json
 from derive.params import load_parameters
 
+from validate.feasibility import voltage_floor_problems
+from validate.deploy import codegen
 from validate import deploy
 from validate.deploy.export import export_controller, number_arg
 
@@ -96,7 +101,13 @@ def _run(args):
     prewarp = None if args.prewarp is None else number_arg(args.prewarp, "--prewarp (rad/s)")
     u_max = None if args.u_max is None else number_arg(args.u_max, "--u-max (V)")
     delay = number_arg(args.compute_delay, "--compute-delay (s)")
-    params = load_parameters(args.params) if args.params else None
+    check_output_path(args.out, "dir", files=(codegen.HEADER_NAME, codegen.SOURCE_NAME))
+    params, _ = collect_errors(lambda: load_parameters(args.params),
+                               lambda: deploy.as_controller(args.controller, allow_discrete=True))
+    floor = (voltage_floor_problems(params, u_max, what="--u-max" if u_max is not None else "U_max")
+             if u_max is None or (np.isfinite(u_max) and u_max > 0) else [])
+    if floor:
+        raise InputError("; ".join(floor))
     report, warns = export_controller(args.controller, ts=ts, method=args.method, prewarp=prewarp,
                                       anti_windup=args.anti_windup, u_max=u_max, params=params,
                                       out=args.out, allow_unstable=args.allow_unstable,

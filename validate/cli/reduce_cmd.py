@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from derive.controllers import controller_to_dict, save_controller
-from derive.io import dumps_json
+from derive.io import check_output_path, dumps_json
 
 from reduce.api import METHODS, run_reduce
 
@@ -67,6 +67,8 @@ def _poly(c):
 
 
 def _run(args):
+    if args.out:
+        check_output_path(args.out, "file")  # before any computation
     K, Kr, res = run_reduce(args.controller, args.method, args.order, eps=args.eps,
                             imaginary_axis=args.imaginary_axis, alpha=args.alpha, beta=args.beta)
     meta = {"method": res.method, "order": res.order, "reduced_from": K.source,

@@ -13,9 +13,11 @@ from __future__ import annotations
 import sys
 import time
 
-from derive.io import dumps_json, progress
+from derive.errors import InputError
+from derive.io import OWNER_MARKER, check_output_path, clean_stale_siblings, dumps_json, progress
 from derive.params import load_parameters
 
+from validate.feasibility import voltage_floor_problems
 from validate.report.claims import evaluate_claims
 from validate.report.pipeline import run_pipeline
 from validate.report.writer import SUMMARY_HEADER, summary_rows, write_run_outputs
@@ -45,11 +47,16 @@ def _format_table(header, rows):
 
 
 def _run(args):
+    check_output_path(args.out, "dir", owner_marker=OWNER_MARKER)  # before any computation
+    clean_stale_siblings(args.out, report=progress)
     ps = load_parameters(args.params)
     scheduler = getattr(args, "scheduler", None)
     if scheduler is not None:
         from .engine import check_scheduler
         check_scheduler(scheduler)
+    floor = voltage_floor_problems(ps)
+    if floor:
+        raise InputError("; ".join(floor))
     t0 = time.perf_counter()
     report = run_pipeline(ps, progress=progress, **({"scheduler": scheduler} if scheduler else {}))
     claims = evaluate_claims(report)

@@ -32,7 +32,7 @@ import numpy as np
 
 from derive.controllers import save_controller
 from derive.errors import InputError
-from derive.io import dumps_json, progress
+from derive.io import check_output_path, dumps_json, progress
 from derive.linearize import linear_plant
 from derive.params import load_parameters
 
@@ -118,6 +118,8 @@ def _human(rep):
 
 
 def _run(args):
+    if args.out:
+        check_output_path(args.out, "file")  # before any computation
     if args.method in _EXTRA_METHODS:
         handler, _ = _EXTRA_METHODS[args.method]
         return handler(args)

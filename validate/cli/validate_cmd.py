@@ -25,12 +25,13 @@ import math
 import sys
 
 from derive.controllers import load_controller
-from derive.errors import InputError
+from derive.errors import InputError, collect_errors
 from derive.io import dumps_json, progress
 from derive.params import load_parameters
 
 from validate.deploy.export import measure_step_time
 from validate.validation import validate_controller
+from validate.feasibility import voltage_floor_problems
 
 __all__ = ["register"]
 
@@ -136,8 +137,10 @@ def _run(args):
     if args.pil:
         from validate.deploy import pil
         tools = pil.find_toolchain()  # a missing tool fails before any work
-    ps = load_parameters(args.params)
-    K = load_controller(args.controller)
+    ps, K = collect_errors(lambda: load_parameters(args.params), lambda: load_controller(args.controller))
+    floor = voltage_floor_problems(ps)
+    if floor:
+        raise InputError("; ".join(floor))
     mc = getattr(args, "monte_carlo", None)
     if mc is not None:
         from validate import montecarlo
