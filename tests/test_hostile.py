@@ -248,6 +248,7 @@ def test_synth_weights_message_names_u_max(capsys, tmp_path):
 
 # ----------------------------------------------------------------------------- realisation
 
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # slycot casts the -1e300 pole's Hankel data
 def test_tiny_leading_coefficient_realised_exactly():
     K = controller_from_dict({"num": [1.0], "den": [1e-300, 1.0, 1.0]})
     poles = np.sort(np.linalg.eigvals(K.ss.A).real)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import importlib.metadata
+import os
 import sys
 
 from derive.errors import FlywheelBikeError
@@ -85,7 +86,7 @@ def main(argv=None):
         return 2
     except KeyboardInterrupt:
         print(f"flywheel-bike {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return _stopped(130, argv)
     except _NUMERIC_ERRORS as exc:  # inputs that passed validation but break the numerics
         inputs = ", ".join(f"--{k} {v}" for k, v in sorted(vars(args).items())
                            if k in ("params", "controller") and v) or "the default inputs"
@@ -96,8 +97,22 @@ def main(argv=None):
     except SystemExit as exc:  # SIGTERM, raised by stop_on_signals
         if exc.code == 143:
             print(f"flywheel-bike {args.command}: terminated", file=sys.stderr)
+            return _stopped(143, argv)
         raise
     return int(status or 0)
+
+
+def _stopped(code, argv):
+    """Exit status after SIGINT/SIGTERM; from the real command line (``argv`` None), exit at once.
+
+    Workers and half-written output are gone by now; the interpreter's own
+    teardown (sympy, CasADi, matplotlib modules) would take another ~2 s.
+    """
+    if argv is None:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
 
 
 if __name__ == "__main__":  # pragma: no cover
