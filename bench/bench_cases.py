@@ -1,0 +1,71 @@
+"""Benchmark: cost of `flywheel-bike run` per load case.
+
+Runs the console command in a subprocess on two generated parameter files
+with the paper's nominal vehicle (Table 1): the nominal vehicle alone (the
+peer in the same run) and the nominal vehicle plus N load cases drawn
+uniformly from the load box (load 0-10 kg on m_b, h_b 0.05-0.16 m,
+I_b = m_b h_b^2, seed 0).  Prints both wall times, the cost per added load
+case ((t_N - t_0)/N) and the ratio t_N/t_0, plus the progress lines' longest
+silence on stderr (the bar is a progress line at least every 10 s).
+
+Run: python3 bench/bench_cases.py [N]   (default N = 8; N = 200 takes long)
+"""
+
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+NOMINAL = {"I_b": 0.1105, "h_b": 0.105, "I_f": 0.03289, "h_f": 0.205, "m_b": 10.024, "m_f": 3.976,
+           "T_e": 0.045, "T_m": 0.045, "R": 0.52, "k": 1.0, "g": 9.81, "U_max": 15.0}  # Table 1
+
+
+def write_cases(path, n, seed=0):
+    """A parameter file: the nominal vehicle and ``n`` load cases from the load box."""
+    rng = np.random.default_rng(seed)
+    lines = ["[parameters]"] + [f"{k} = {v!r}" for k, v in NOMINAL.items()]
+    for i in range(n):
+        load, h_b = float(rng.uniform(0.0, 10.0)), float(rng.uniform(0.05, 0.16))
+        m_b = NOMINAL["m_b"] + load
+        lines += ["", "[[load_case]]", f'name = "gen{i:03d}"',
+                  f'description = "generated: load {load:.3f} kg at h_b = {h_b:.4f} m"',
+                  f"m_b = {m_b!r}", f"h_b = {h_b!r}", f"I_b = {m_b * h_b * h_b!r}"]
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write("\n".join(lines) + "\n")
+
+
+def _run(params, out):
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, "-m", "validate.cli", "run", "--params", params, "--out", out],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    last, gap = time.perf_counter(), 0.0
+    for line in proc.stderr:
+        now = time.perf_counter()
+        if re.match(r"\[(run|progress)\]", line):
+            gap, last = max(gap, now - last), now
+    if proc.wait() != 0:
+        raise SystemExit(f"run failed on {params}")
+    return time.perf_counter() - t0, gap
+
+
+def main():
+    n = int(sys.argv[1]) if len(sys.argv) > 1 else 8
+    with tempfile.TemporaryDirectory() as tmp:
+        p0, pn = os.path.join(tmp, "nominal.toml"), os.path.join(tmp, f"cases{n}.toml")
+        write_cases(p0, 0)
+        write_cases(pn, n)
+        t0, g0 = _run(p0, os.path.join(tmp, "r0"))
+        tn, gn = _run(pn, os.path.join(tmp, "rn"))
+    print(f"run, nominal vehicle only (peer):  {t0:8.1f} s (longest silence on stderr {g0:.1f} s)")
+    print(f"run, nominal + {n} load cases:      {tn:8.1f} s (longest silence on stderr {gn:.1f} s)")
+    print(f"cost per added load case: {(tn - t0) / n:.2f} s; ratio t_{n}/t_0 = {tn / t0:.2f}")
+    print(f"machine load (uptime): {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f} "
+          f"on {os.cpu_count()} cores")
+
+
+if __name__ == "__main__":
+    main()
