@@ -249,6 +249,7 @@ def _run_stages(parameter_set, fixed_orders, workers, timings, say, stage, heart
         reduced.append(ControllerUnderTest(f"reduced:{method}{order}", "reduced", ss.nstates, ss,
                                            f"our {method} of paper:R15 to order {order}"))
     tables = compare_tables()
+    stage(f"per-plant optimum gamma on {len(parameter_set.cases)} load cases")
     optima = plant_optima(parameter_set, weights)
 
     controllers = [ControllerUnderTest(f"paper:{n}", "paper", paper_controller(n).order, paper_controller(n).ss,
