@@ -353,3 +353,23 @@ def test_run_progress_and_explicit_names(tmp_path):
     assert not re.search(r"sys\[\d+\]", report)                # python-control's per-process counter
     assert "Controller fixed_2" in report
     assert (tmp_path / "rep" / OWNER_MARKER).is_file()
+
+
+def test_deep_toml(capsys, tmp_path):
+    f = _toml(tmp_path / "p.toml")
+    f.write_text("x = " + "[" * 100000 + "]" * 100000 + "\n" + f.read_text())
+    status, err = _err(capsys, ["derive", "--params", str(f)])
+    assert status == 2 and "nested too deeply" in err
+
+
+def test_numerical_failure_names_the_inputs(capsys, monkeypatch, tmp_path):
+    import validate.cli.validate_cmd as vc
+
+    def overflow(*args, **kwargs):
+        raise np.linalg.LinAlgError("Singular matrix")
+
+    monkeypatch.setattr(vc, "validate_controller", overflow)
+    p = str(_toml(tmp_path / "p.toml"))
+    status, err = _err(capsys, ["validate", "--controller", "paper:ncfmr2", "--params", p])
+    assert status == 2 and "failed numerically" in err and p in err and "paper:ncfmr2" in err
+    assert "LinAlgError: Singular matrix" in err
