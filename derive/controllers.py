@@ -46,7 +46,11 @@ diagonal similarity scaling (``scipy.linalg.matrix_balance``) for
 conditioning.  The realisation is checked against the polynomials evaluated by
 Horner's rule at 16 frequencies (the largest relative difference is kept in
 ``metadata["realisation_check"]``).  A double pole at exactly ``s = 0`` stays a
-nilpotent 2 x 2 block, i.e. exactly at 0.
+nilpotent 2 x 2 block, i.e. exactly at 0.  Two real poles share a section only
+if their magnitudes are within a factor 1e6; otherwise each gets a first-order
+section, so that a tiny leading coefficient (``den = [1e-300, 1, 1]``: poles
+-1e300 and -1) is realised exactly instead of rounding the pole -1 to 0.  A
+leading coefficient so small that a root leaves the float range is refused.
 
 The paper's controllers
 -----------------------
