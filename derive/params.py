@@ -240,9 +240,10 @@ def _physical_problems(values, where):
     return conditioning_problems({k: float(values[k]) for k in DYNAMIC_PARAMETER_NAMES}, where)
 
 
-#: Smallest (E - I_f)/E accepted.  The nonlinear model's mass matrix [[E, I_f], [I_f, I_f]] has the
-#: determinant I_f (E - I_f), formed by cancellation: its relative rounding error is about
-#: eps E/(E - I_f), i.e. <= 2.2e-10 (ten significant digits kept) at this bound.
+#: Smallest (E - I_f)/E accepted.  E = (E - I_f) + I_f carries the body's part E - I_f only to a
+#: relative precision eps E/(E - I_f): at this bound 2.2e-10 (ten of sixteen digits), and below
+#: eps (2.2e-16) the body is lost from E altogether, so that any numeric E - I_f (the
+#: identifiable combination that derive fits to the printed transfer functions) is rounding noise.
 E_RATIO_MIN = 1e-6
 #: Largest magnitude accepted for an entry of the linear model's A and B (SI units, eq. (13) with the
 #: derived B).  Beyond it the plant's rates exceed 1e6 1/s, six decades above the 10 ms sampling and
