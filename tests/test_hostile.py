@@ -348,7 +348,8 @@ def test_run_progress_and_explicit_names(tmp_path):
     res = subprocess.run([sys.executable, "-m", "validate.cli", "run", "--params", str(params),
                           "--out", str(tmp_path / "rep")], cwd=ROOT, capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stderr[-2000:]
-    assert re.search(r"\[progress\] validation .*: \d+ s elapsed, \d+/\d+ jobs", res.stderr)
+    assert re.search(r"\[progress\] validation of \d+ controllers on 1 load cases: \d+ s elapsed, \d+/\d+ "
+                     r"controller-case checks done", res.stderr)
     report = (tmp_path / "rep" / "report.md").read_text()
     assert not re.search(r"sys\[\d+\]", report)                # python-control's per-process counter
     assert "Controller fixed_2" in report

@@ -29,7 +29,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 import control as ct
 
-__all__ = ["executor", "default_workers", "stop_on_signals"]
+__all__ = ["executor", "default_workers", "stop_on_signals", "tick", "ticks"]
 
 
 class _SerialExecutor:
@@ -137,7 +137,25 @@ def stop_on_signals():
         signal.signal(signal.SIGTERM, previous)
 
 
+_TICKS = None
+
+
+def tick(_message=None):
+    """Count one step of a job (a ``progress`` callback for the jobs); read with :func:`ticks`."""
+    if _TICKS is not None:
+        with _TICKS.get_lock():
+            _TICKS.value += 1
+
+
+def ticks():
+    """Steps counted by :func:`tick` in this process and the workers of the pools made since."""
+    return _TICKS.value if _TICKS is not None else 0
+
+
 def executor(workers):
+    global _TICKS
+    if _TICKS is None:  # shared with the workers, which inherit it by fork
+        _TICKS = multiprocessing.get_context("fork").Value("q", 0)
     if workers <= 1:
         return _SerialExecutor()
     copyreg.pickle(ct.StateSpace, _reduce_statespace)

@@ -41,6 +41,7 @@ from synth.weights import default_weights, weighted_objective
 from validate.closed_loop import analyze_closed_loop
 from validate.deploy import deployment_study, discretize, sampled_closed_loop
 from validate.engine import default_workers, executor
+from validate.parallel import tick, ticks
 from validate.validation import validate_controller
 
 __all__ = ["ControllerUnderTest", "ControllerVerdict", "RunReport", "run_pipeline", "PAPER_SET",
@@ -261,28 +262,29 @@ def _run_stages(parameter_set, fixed_orders, workers, timings, say, stage, heart
     stage(f"fixed-structure search (orders {', '.join(map(str, fixed_orders))}), validation of every controller "
           f"on {len(parameter_set.cases)} load cases and {len(PRINTED_PLANTS)} printed plants, deployment at "
           f"Ts = 10 ms ({engine})")
-    futures = []
-    heartbeat.track(f"validation of every controller on {len(parameter_set.cases)} load cases",
-                    lambda: (sum(f.done() for f in futures), len(futures)), unit="jobs (one controller each)")
+    # each assessment ticks once per load case and twice more (linear analysis, load box); the
+    # counter is shared with local worker processes only (none with a Dask scheduler)
+    per_job = len(parameter_set.cases) + 2
+    n_assess = len(controllers) + len(fixed_orders)
     with executor(workers, scheduler) as pool:
+        start = ticks()
+        heartbeat.track(f"validation of {n_assess} controllers on {len(parameter_set.cases)} load cases",
+                        lambda: (ticks() - start, n_assess * per_job), unit="controller-case checks")
         fixed_jobs = [pool.submit(fixed_structure_search, parameter_set, order=n, weights=weights, seed=0)
                       for n in fixed_orders]
-        jobs = [(k, pool.submit(assess, k, parameter_set, weights)) for k in controllers]
+        jobs = [(k, pool.submit(assess, k, parameter_set, weights, tick)) for k in controllers]
         ncfmr_job = pool.submit(deployment_study, "paper:ncfmr2", prewarp=150.0, params=parameter_set)
         from validate.report.front import front_section
         front_job = pool.submit(front_section, parameter_set,
                                 tuple((k.key, k.ss) for k in controllers if k.origin in ("paper", "reduced")))
-        futures += fixed_jobs + [j for _, j in jobs] + [ncfmr_job]
         fixed = tuple(f.result() for f in fixed_jobs)
         say("[run]   fixed-structure search done")
         fixed_controllers = [ControllerUnderTest(f"fixed:{r.order}", "fixed", r.order, r.controller,
                                                  f"fixed-structure order {r.order} ({r.approach})") for r in fixed]
-        n_first = len(jobs)
-        jobs += [(k, pool.submit(assess, k, parameter_set, weights)) for k in fixed_controllers]
+        jobs += [(k, pool.submit(assess, k, parameter_set, weights, tick)) for k in fixed_controllers]
         fixed2_job = next((pool.submit(deployment_study, _named(k.ss, "fixed_2"), prewarp=None,
                                        params=parameter_set)
                            for k in fixed_controllers if k.key == "fixed:2"), None)
-        futures += [j for _, j in jobs[n_first:]] + ([fixed2_job] if fixed2_job is not None else [])
         verdicts = []
         for k, job in jobs:
             verdicts.append(job.result())
