@@ -225,10 +225,10 @@ def run_pipeline(parameter_set, progress=_stderr, fixed_orders=FIXED_ORDERS, wor
         say(f"[run] {name} ...")
 
     with heartbeat:
-        return _run_stages(parameter_set, fixed_orders, workers, timings, say, stage, heartbeat)
+        return _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings, say, stage, heartbeat)
 
 
-def _run_stages(parameter_set, fixed_orders, workers, timings, say, stage, heartbeat):
+def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings, say, stage, heartbeat):
     stage("derive")
     derived = derive_report(parameter_set)
     nominal_plant = linear_plant(parameter_set.nominal, "nominal").ss
