@@ -13,7 +13,7 @@ holds the vehicle beyond the *static tilt limit*
 alpha_s is below the tilt sensor's noise: the vehicle would fall from a tilt
 the sensor cannot tell from noise, and C code saturating there computes
 nothing but noise.  The floor is the deployment's sensor model,
-:class:`validate.deploy.SensorModel` (0.05 deg rms, a complementary-filtered
+:data:`validate.simulator.BOARD_SENSOR` (0.05 deg rms, a complementary-filtered
 MPU-6050 tilt); for the paper's vehicle it is U_max >= 0.18 V.
 
 References
@@ -53,9 +53,9 @@ def voltage_floor_problems(parameter_set, u_max=None, what="U_max"):
     list of str
         Each naming the limit, its value, the case and the floor; empty when fine.
     """
-    from validate.deploy import SensorModel
+    from validate.simulator import BOARD_SENSOR
 
-    noise = SensorModel().noise_std
+    noise = BOARD_SENSOR.noise_std
     problems = []
     for case in parameter_set.cases:
         p = case.parameters
@@ -66,6 +66,6 @@ def voltage_floor_problems(parameter_set, u_max=None, what="U_max"):
             problems.append(
                 f"{what} = {u:.3g} V is below the floor {floor:.3g} V of load case {case.name}: its stall "
                 f"torque k T_m U_max/R holds the vehicle only up to {math.degrees(alpha):.3g} deg of tilt, "
-                f"below the tilt sensor's noise {math.degrees(noise):.3g} deg rms (validate.deploy.SensorModel), "
+                f"below the tilt sensor's noise {math.degrees(noise):.3g} deg rms (validate.simulator.BOARD_SENSOR), "
                 f"so no controller can act on what it measures")
     return problems
