@@ -23,14 +23,16 @@ import numpy as np
 import slycot
 
 from derive.errors import ReductionError
+from derive.lti import is_stable
 
 __all__ = ["ctrb_factor", "obsv_factor", "psd_factor", "sqrt_balanced_truncation",
            "hankel_singular_values"]
 
 
 def _check_stable(A, who):
-    ev = np.linalg.eigvals(A)
-    if ev.size and np.max(ev.real) >= 0:
+    """Raise unless A is stable by :func:`derive.lti.is_stable` (the Lyapunov equations need it)."""
+    if not is_stable(A):
+        ev = np.linalg.eigvals(A)
         raise ReductionError(f"{who}: expected a stable A (all Re < 0) but found a pole at "
                              f"{ev[np.argmax(ev.real)]:.6g}")
 

@@ -48,7 +48,7 @@ from derive.errors import InputError, SystemTypeError
 from derive.lti import as_siso
 
 __all__ = ["ParityInterlacing", "PerformanceLimits", "parity_interlacing", "performance_limits",
-           "siso_poles_zeros", "unstable_pole_residues", "minimal_effort_bound"]
+           "siso_poles_zeros", "unstable_pole_residues", "minimal_effort_bound", "controller_poles_report"]
 
 
 def siso_poles_zeros(G, tol=1e-8):
@@ -335,3 +335,22 @@ def minimal_effort_bound(G, tol=1e-8):
         raise InputError(f"minimal_effort_bound: expected exactly one real unstable pole but found "
                          f"{[complex(p) for p in up]}")
     return lim.effort_min
+
+
+def controller_poles_report(K):
+    """poles, n_real_rhp, n_integrators = controller_poles_report(K): what parity interlacing asks of K.
+
+    The eigenvalues of the controller's A, the number of real ones in the
+    open right half-plane, and the number at s = 0 (integrators, which would
+    cancel the plant's zero at s = 0); a pole counts as real, or at 0, within
+    1e-9 times max(1, spectral radius).
+
+    References
+    ----------
+    Youla, Bongiorno & Lu (1974); Skogestad & Postlethwaite (2005), section 5.9.
+    """
+    poles = np.linalg.eigvals(np.asarray(K.A, float)) if K.nstates else np.zeros(0)
+    scale = max(1.0, float(np.max(np.abs(poles))) if poles.size else 1.0)
+    real = np.abs(poles.imag) <= 1e-9 * scale
+    n_rhp = int(np.sum(real & (poles.real > 1e-9 * scale)))
+    return poles, n_rhp, int(np.count_nonzero(np.abs(poles) <= 1e-9 * scale))

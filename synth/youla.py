@@ -56,7 +56,7 @@ from derive.errors import AssumptionError, InfeasibleError, SystemTypeError
 
 from derive.lti import as_siso, closed_loop_poles, closed_loop_system, hinf_norm, is_stable, ss_zpk
 
-from .analysis import siso_poles_zeros
+from .analysis import controller_poles_report, siso_poles_zeros
 from .coprime import coprime_factors, youla_controller
 from .nevanlinna_pick import interpolant
 from .result import certify
@@ -326,10 +326,7 @@ def compare_with_paper(G, res, name="R15"):
     from derive.controllers import paper_controller
 
     Kp = paper_controller(name).ss
-    kp = np.linalg.eigvals(Kp.A) if Kp.nstates else np.zeros(0)
-    scale = max(1.0, float(np.max(np.abs(kp)))) if kp.size else 1.0
-    n_int = int(sum(1 for p in kp if abs(p) <= 1e-9 * scale))
-    n_rhp = int(sum(1 for p in kp if abs(p.imag) <= 1e-9 * scale and p.real > 1e-9 * scale))
+    _, n_rhp, n_int = controller_poles_report(Kp)
     w = np.logspace(-4, 4, 2000)
     g = G.frequency_response(w).complex.ravel()
     k = Kp.frequency_response(w).complex.ravel()

@@ -23,8 +23,8 @@ from derive import linear_plant, load_parameters
 from derive.errors import InputError, SystemTypeError
 from synth import fixed
 from derive.lti import closed_loop_poles, hinf_norm
-from synth.analysis import minimal_effort_bound
-from synth.fixed.certify import certify_plant, controller_poles_report
+from synth.analysis import controller_poles_report, minimal_effort_bound
+from synth.fixed.certify import certify_plant
 from synth.fixed.core import (controller_ss, design_plant_set, frequency_data,
                               grid_objective, make_structure, theta_from_ss)
 from synth.fixed.seeds import closed_loop_abscissas, stabilising_seeds
@@ -182,8 +182,8 @@ def test_seeds_stabilise_every_design_plant(ps):
     seeds = stabilising_seeds(s, 6.87, plants, seed=3, count=2)
     for th in seeds:
         assert np.all(closed_loop_abscissas(th, s, 6.87, plants) < 0)
-        _, n_rhp, has_int = controller_poles_report(controller_ss(th, s, 6.87))
-        assert n_rhp % 2 == 1 and not has_int
+        _, n_rhp, n_int = controller_poles_report(controller_ss(th, s, 6.87))
+        assert n_rhp % 2 == 1 and n_int == 0
 
 
 def test_search_is_deterministic(ps, weights):

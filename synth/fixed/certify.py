@@ -23,7 +23,7 @@ import numpy as np
 
 from derive.lti import classify_poles, closed_loop_system, hinf_norm, loop_margins
 
-__all__ = ["PlantCertificate", "weighted_closed_loop", "certify_plant", "controller_poles_report"]
+__all__ = ["PlantCertificate", "weighted_closed_loop", "certify_plant"]
 
 
 def _weight_ss(W):
@@ -87,13 +87,3 @@ def certify_plant(name, G, K, weights, role="objective", with_margins=True):
     else:
         gm, pm = (np.nan, np.nan), np.nan
     return PlantCertificate(name, role, True, sa, g, f, ks, gm, pm, s_n, t_n)
-
-
-def controller_poles_report(K):
-    """(poles, n_real_rhp, has_integrator) of a controller state space."""
-    poles = np.linalg.eigvals(np.asarray(K.A, float)) if K.nstates else np.zeros(0)
-    scale = max(1.0, float(np.max(np.abs(poles))) if poles.size else 1.0)
-    real = np.abs(poles.imag) <= 1e-9 * scale
-    n_rhp = int(np.sum(real & (poles.real > 1e-9 * scale)))
-    has_int = bool(np.any(np.abs(poles) <= 1e-9 * scale))
-    return poles, n_rhp, has_int

@@ -59,8 +59,8 @@ import numpy as np
 
 from derive.errors import InfeasibleError, InputError, SystemTypeError
 from derive.lti import classify_poles, closed_loop_system, hinf_norm, is_stable
-from synth.analysis import minimal_effort_bound
-from synth.fixed.certify import certify_plant, controller_poles_report, weighted_closed_loop
+from synth.analysis import controller_poles_report, minimal_effort_bound
+from synth.fixed.certify import certify_plant, weighted_closed_loop
 from synth.fixed.core import (controller_ss, design_plant_set, frequency_data, grid_objective,
                          load_box_plants, make_structure, theta_from_ss)
 from synth.fixed.seeds import closed_loop_abscissas, reduced_optimum_seeds, stabilising_seeds
@@ -333,7 +333,7 @@ def fixed_structure_search(parameter_set, order=2, structure="tf", weights=None,
     certs, (box_ok, box_worst) = certify_fixed(K, parameter_set, weights, plants, box_grid)
     obj = [c for c in certs if c.role == "objective"]
     worst = max(obj, key=lambda c: c.gamma)
-    poles, n_rhp, has_int = controller_poles_report(K)
+    poles, n_rhp, n_int = controller_poles_report(K)
     nominal = plants.plants[0]
     certified = bool(all(c.stable for c in certs) and box_ok and np.isfinite(worst.gamma))
     return FixedStructureResult(
@@ -345,7 +345,7 @@ def fixed_structure_search(parameter_set, order=2, structure="tf", weights=None,
         ks_norm_nominal=float(obj[0].ks_norm), minimal_effort_bound=minimal_effort_bound(nominal.ss),
         margins=tuple((c.name, c.gain_margin, c.phase_margin_deg) for c in obj),
         controller_poles=tuple(complex(p) for p in poles), n_real_rhp_poles=n_rhp,
-        has_integrator=has_int, objective_history=tuple(history), seed=int(seed),
+        has_integrator=bool(n_int), objective_history=tuple(history), seed=int(seed),
         elapsed=time.perf_counter() - t0, weights=weights,
         details=(("theta", tuple(float(v) for v in th)), ("w0", w0), ("n_seeds", len(seeds)),
                  ("load_box", load_box), ("grid_points", int(grid_k.size)),

@@ -33,7 +33,7 @@ from derive.errors import InfeasibleError
 from derive.lti import closed_loop_matrix, evalfr
 
 from synth.fixed.core import _poly_eval, controller_ss
-from synth.fixed.certify import controller_poles_report
+from synth.analysis import controller_poles_report
 
 __all__ = ["plant_polynomials", "pole_placement_seed", "stabilising_seeds", "worst_abscissa", "closed_loop_abscissas",
            "parity_ok", "reduced_optimum_seeds"]
@@ -117,8 +117,8 @@ def worst_abscissa(theta, struct, w0, plants):
 
 def parity_ok(theta, struct, w0):
     K = controller_ss(theta, struct, w0)
-    _, n_rhp, has_int = controller_poles_report(K)
-    return (n_rhp % 2 == 1) and not has_int
+    _, n_rhp, n_int = controller_poles_report(K)
+    return (n_rhp % 2 == 1) and n_int == 0
 
 
 def _stabilise(theta, struct, w0, plants, margin):

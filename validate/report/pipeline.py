@@ -23,8 +23,6 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-import numpy as np
-
 from derive.controllers import paper_controller
 from derive.lti import hinf_norm
 from derive.io import progress as _stderr
@@ -33,7 +31,7 @@ from derive.paper import PRINTED_PLANTS
 from derive.summary import derive_report
 from reduce import reduce as reduce_controller
 from reduce.paper_tables import compare_with_paper as compare_tables
-from synth.analysis import parity_interlacing, performance_limits
+from synth.analysis import controller_poles_report, parity_interlacing, performance_limits
 from synth.api import synthesize
 from synth.fixed import fixed_structure_search, plant_optima
 from synth.weights import default_weights, weighted_objective
@@ -162,12 +160,6 @@ class RunReport:
         )
 
 
-def _count_real_rhp(ss):
-    poles = np.linalg.eigvals(np.asarray(ss.A)) if ss.nstates else np.array([])
-    tol = 1e-9 * max(1.0, float(np.max(np.abs(poles)))) if poles.size else 0.0
-    return int(np.sum((poles.real > tol) & (np.abs(poles.imag) <= tol)))
-
-
 def assess(controller, parameter_set, weights, progress=None):
     """``verdict = assess(controller, parameter_set, weights)``: the checks of one controller.
 
@@ -182,7 +174,7 @@ def assess(controller, parameter_set, weights, progress=None):
     gammas = tuple((c.name, hinf_norm(weighted_objective(linear_plant(c.parameters, c.name).ss, K, weights))[0])
                    for c in parameter_set.cases)
     printed = tuple(analyze_closed_loop(p.ss, K, p.case) for p in PRINTED_PLANTS)
-    return ControllerVerdict(controller, validation, printed, gammas, _count_real_rhp(K),
+    return ControllerVerdict(controller, validation, printed, gammas, controller_poles_report(K)[1],
                              time.perf_counter() - t0)
 
 
