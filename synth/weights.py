@@ -70,7 +70,7 @@ import numpy as np
 
 from derive.errors import AssumptionError, InputError, SystemTypeError
 from derive.linearize import linear_plant
-from derive.lti import as_siso, closed_loop_matrix
+from derive.lti import as_siso, closed_loop_matrix, closed_loop_system
 
 from .analysis import performance_limits
 
@@ -364,30 +364,32 @@ def lower_lft_matrix(P, K, nmeas=1, ncon=1):
     return closed_loop_matrix(A, B[:, -ncon:], C[-nmeas:, :], D[-nmeas:, -ncon:], Ak, -Bk, Ck, -Dk)
 
 
+def _weight_ss(W):
+    """A weight as a StateSpace: a system as it is, a number as a gain, None as 0."""
+    if W is None:
+        return ct.ss([], [], [], [[0.0]])
+    if isinstance(W, (int, float, np.floating, np.integer)):
+        return ct.ss([], [], [], [[float(W)]])
+    return ct.ss(W)
+
+
 def weighted_objective(G, K, weights):
     """CL = weighted_objective(G, K, weights)
 
     Closed-loop transfer w -> [z_S, z_KS, z_T] = [W_S S; W_KS K S; W_T T] as
-    a StateSpace (states: plant, weights, controller), for independent
-    H-inf re-checks: ``hinf_norm(weighted_objective(G, K, w))``.
+    a StateSpace: the loop of :func:`derive.lti.closed_loop_system` (states
+    plant, controller; outputs e = S w, U = K S w, alpha = T w) in series with
+    diag(W_S, W_KS, W_T) (systems, numbers, or None for 0), for independent
+    H-inf re-checks: ``hinf_norm(weighted_objective(G, K, w))``.  It is the
+    lower LFT of :func:`generalized_plant` with u = K y.
     """
-    P = generalized_plant(G, weights)
-    as_siso(K, "K")
-    A_cl = lower_lft_matrix(P, K)
-    A, B, C, D = (np.asarray(m, float) for m in (P.A, P.B, P.C, P.D))
-    B1, B2 = B[:, :1], B[:, 1:]
-    C1, C2 = C[:3, :], C[3:, :]
-    D11, D12, D21, D22 = D[:3, :1], D[:3, 1:], D[3:, :1], D[3:, 1:]
-    Ak, Bk, Ck, Dk = (np.atleast_2d(np.asarray(m, float)) for m in (K.A, K.B, K.C, K.D))
-    nk = K.nstates
-    Ei = np.linalg.inv(np.eye(1) - D22 @ Dk)
-    # y = Ei (C2 x + D22 Ck xk + D21 w); u = Ck xk + Dk y
-    Yx, Yw = Ei @ C2, Ei @ D21
-    Yk = Ei @ D22 @ Ck if nk else np.zeros((1, 0))
-    Ux, Uw = Dk @ Yx, Dk @ Yw
-    Uk = Ck + Dk @ Yk if nk else np.zeros((1, 0))
-    B_cl = np.vstack([B1 + B2 @ Uw, Bk @ Yw]) if nk else B1 + B2 @ Uw
-    C_cl = np.hstack([C1 + D12 @ Ux, D12 @ Uk])
-    D_cl = D11 + D12 @ Uw
-    return ct.ss(A_cl, B_cl, C_cl, D_cl, inputs=["w"], outputs=["z_S", "z_KS", "z_T"],
-                 name="weighted_closed_loop")
+    for attr in ("W_S", "W_KS", "W_T"):
+        if not hasattr(weights, attr):
+            raise SystemTypeError(f"weights: expected MixedSensitivityWeights (W_S, W_KS, W_T) but "
+                                  f"{type(weights).__name__} has no {attr}")
+    cl = closed_loop_system(G, K)
+    rows = [1, 2, 0]
+    M = ct.ss(cl.A, cl.B, np.asarray(cl.C)[rows], np.asarray(cl.D)[rows])
+    Wd = ct.append(_weight_ss(weights.W_S), _weight_ss(weights.W_KS), _weight_ss(weights.W_T))
+    T = ct.series(M, Wd)
+    return ct.ss(T.A, T.B, T.C, T.D, inputs=["w"], outputs=["z_S", "z_KS", "z_T"], name="weighted_closed_loop")

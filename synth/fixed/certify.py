@@ -18,37 +18,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import control as ct
 import numpy as np
 
 from derive.lti import classify_poles, closed_loop_system, hinf_norm, loop_margins
+from synth.weights import weighted_objective
 
-__all__ = ["PlantCertificate", "weighted_closed_loop", "certify_plant"]
-
-
-def _weight_ss(W):
-    if W is None:
-        return ct.ss([], [], [], [[0.0]])
-    if isinstance(W, (int, float, np.floating, np.integer)):
-        return ct.ss([], [], [], [[float(W)]])
-    return ct.ss(W)
-
-
-def _loop_signals(G, K):
-    """Closed loop w -> [e; u; alpha] of U = K e, e = w - alpha (:func:`derive.lti.closed_loop_system`, rows reordered)."""
-    cl = closed_loop_system(G, K)
-    rows = [1, 2, 0]
-    return ct.ss(cl.A, cl.B, np.asarray(cl.C)[rows], np.asarray(cl.D)[rows])
-
-
-def weighted_closed_loop(G, K, weights):
-    """T = weighted_closed_loop(G, K, weights): w -> [W_S S w, W_KS K S w, W_T T w].
-
-    ``weights`` provides ``W_S``, ``W_KS``, ``W_T`` (SISO systems, numbers or None).
-    """
-    M = _loop_signals(G, K)
-    Wd = ct.append(_weight_ss(weights.W_S), _weight_ss(weights.W_KS), _weight_ss(weights.W_T))
-    return ct.series(M, Wd)
+__all__ = ["PlantCertificate", "certify_plant"]
 
 
 @dataclass(frozen=True)
@@ -70,17 +45,14 @@ class PlantCertificate:
 
 def certify_plant(name, G, K, weights, role="objective", with_margins=True):
     """cert = certify_plant(name, G, K, weights): exact certificate of one loop."""
-    st = classify_poles(closed_loop_system(G, K).A)
+    cl = closed_loop_system(G, K)
+    st = classify_poles(cl.A)
     sa, stable = st.abscissa, st.stable
     if not stable:
         return PlantCertificate(name, role, False, sa, np.inf, np.nan, np.inf, (np.nan, np.nan),
                                 np.nan, np.inf, np.inf)
-    T = weighted_closed_loop(G, K, weights)
-    g, f = hinf_norm(T)
-    M = _loop_signals(G, K)
-    s_n = hinf_norm(M[0, 0])[0]
-    ks = hinf_norm(M[1, 0])[0]
-    t_n = hinf_norm(M[2, 0])[0]
+    g, f = hinf_norm(weighted_objective(G, K, weights))
+    t_n, s_n, ks = (hinf_norm(cl[i, 0])[0] for i in range(3))
     if with_margins:
         m = loop_margins(G, K)
         gm, pm = (m.gain_margin_low, m.gain_margin_high), m.phase_margin_deg

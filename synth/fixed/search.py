@@ -60,7 +60,8 @@ import numpy as np
 from derive.errors import InfeasibleError, InputError, SystemTypeError
 from derive.lti import classify_poles, closed_loop_system, hinf_norm, is_stable
 from synth.analysis import controller_poles_report, minimal_effort_bound
-from synth.fixed.certify import certify_plant, weighted_closed_loop
+from synth.fixed.certify import certify_plant
+from synth.weights import weighted_objective
 from synth.fixed.core import (controller_ss, design_plant_set, frequency_data, grid_objective,
                          load_box_plants, make_structure, theta_from_ss)
 from synth.fixed.seeds import closed_loop_abscissas, reduced_optimum_seeds, stabilising_seeds
@@ -194,7 +195,7 @@ def _refine_grid(w, theta, struct, w0, plants, weights):
     worst = 0.0
     for p in plants.objective:
         try:
-            g, f = hinf_norm(weighted_closed_loop(p.ss, K, weights))
+            g, f = hinf_norm(weighted_objective(p.ss, K, weights))
         except Exception:  # noqa: BLE001 - unstable loop: nothing to add
             worst = np.inf
             continue
@@ -369,7 +370,7 @@ def plant_optima(parameter_set, weights=None):
 
     Uses :func:`synth.riccati.hinfsyn_riccati` (verified bisection on SB10FD) on
     :func:`synth.weights.generalized_plant`; the level is re-checked here with
-    :func:`synth.fixed.certify.weighted_closed_loop` and AB13DD.  No single
+    :func:`synth.weights.weighted_objective` and :func:`derive.lti.hinf_norm`.  No single
     controller of any order can have a worst case below max(gamma) over the
     cases: that maximum is the lower bound of the worst-case gamma target.
     """
