@@ -22,8 +22,8 @@ This module instead:
 2. prescales the plant (:mod:`synth.scaling`);
 3. bisects on gamma with SLICOT ``SB10FD`` (the sub-optimal central
    controller at a fixed gamma), accepting a level only if the controller
-   returned is verified: every eigenvalue of the closed loop in Re < 0 and
-   the closed-loop H-inf norm (``AB13DD``) <= gamma.  The upper end is found
+   returned is verified: the closed loop stable (:func:`derive.lti.is_stable`) and
+   the closed-loop H-inf norm (:func:`derive.lti.hinf_norm`) <= gamma.  The upper end is found
    by doubling up to ``gamma_max``, so an infeasible problem fails after
    ~20 cheap solves with :class:`InfeasibleError`.
 

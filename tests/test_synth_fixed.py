@@ -2,9 +2,9 @@
 
 Everything a result claims is re-checked here: closed-loop poles of the full
 interconnection (derive.lti, itself checked against python-control's feedback),
-H-inf norms of synth.weights.weighted_objective (python-control augw
-interconnection, not the search's weighted_closed_loop), the minimal-effort
-bound against its closed form.
+H-inf norms of synth.weights.weighted_objective (itself checked against
+python-control's LFT of the augw generalised plant), the minimal-effort bound
+against its closed form.
 """
 
 from __future__ import annotations
@@ -107,7 +107,7 @@ def test_worst_case_is_not_below_the_per_plant_optima(ps, weights, res2):
 
 
 def test_grid_value_is_a_lower_bound_and_close(res2):
-    assert res2.grid_gamma <= res2.worst_case_gamma * (1 + 1e-5)   # AB13DD tolerance
+    assert res2.grid_gamma <= res2.worst_case_gamma * (1 + 1e-5)   # eigen-decomposition vs LU rounding
     assert res2.grid_gamma >= 0.95 * res2.worst_case_gamma
 
 

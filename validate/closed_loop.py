@@ -14,9 +14,10 @@ pole within a small numerical tolerance of the imaginary axis counted as on
 it (not stable).
 
 Norms are computed from the closed-loop state space with inputs r and outputs
-(alpha, e, U) by an exact method (:func:`hinf_norm`, the two-step
-Hamiltonian-eigenvalue algorithm, cross-checked against SLICOT AB13DD in the
-tests), never from a frequency grid:
+(alpha, e, U) by an exact method (:func:`derive.lti.hinf_norm`, the two-step
+Hamiltonian-eigenvalue algorithm cross-checked against SLICOT AB13DD and a
+pole-placed grid), never from a frequency grid alone; the interconnection,
+margins and stability predicate are those of :mod:`derive.lti`:
 
 * S = e/r = 1/(1 + L), T = alpha/r = L/(1 + L), KS = U/r (V/rad);
 * symmetric disk margin (Blight et al. 1994; Seiler, Packard & Gahinet 2020,
@@ -139,9 +140,9 @@ class ClosedLoopAnalysis:
     stable : bool
         max_real_pole < -tolerance (strict; a pole at s = 0 is not stable).
     tolerance : float
-        See :func:`stability_tolerance`.
+        See :func:`derive.lti.stability_tolerance`.
     gain_margin_db, gain_margin_low, gain_margin_high, phase_margin_deg : float
-        Classical margins (:func:`loop_margins`), ``nan`` when unstable.
+        Classical margins (:func:`derive.lti.loop_margins`), ``nan`` when unstable.
     disk_margin : float
         Symmetric disk margin alpha_max = 2/||S - T||inf (0 when unstable).
     S_inf, T_inf, KS_inf : float

@@ -31,7 +31,7 @@ Approaches (``approach=``)
 Both run on frequency grids that are refined at the exact peak frequencies
 between rounds.  Certification is independent of the optimiser
 (:mod:`synth.fixed.certify`): closed-loop eigenvalues of the full
-interconnection on every plant, exact H-inf norms (Hamiltonian, SLICOT AB13DD),
+interconnection on every plant, exact H-inf norms (:func:`derive.lti.hinf_norm`),
 gain/phase margins, a dense grid over the load box.
 
 Seeds respect what :mod:`synth.analysis` proved: an odd number of real
@@ -82,7 +82,7 @@ class FixedStructureResult:
         K, in the convention U = K (r - alpha).
     order, structure, approach : int, str, str
     worst_case_gamma : float
-        max over the objective plants of the exact gamma_i (AB13DD).
+        max over the objective plants of the exact gamma_i (:func:`derive.lti.hinf_norm`).
     worst_case_plant : str
         The plant attaining it.
     plant_gammas : tuple of (name, gamma)
