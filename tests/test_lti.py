@@ -435,3 +435,21 @@ def test_ss_zpk_of_a_discrete_system_factorises_its_z_transfer_function():
     got = gain * np.prod(z[:, None] - zeros[None, :], axis=1) / np.prod(z[:, None] - poles[None, :], axis=1)
     assert np.allclose(got, ref, rtol=1e-9)
     assert np.allclose(np.sort(np.abs(poles)), np.sort(np.abs(np.linalg.eigvals(Kd.A))))
+
+
+def test_hinf_norm_where_ab13dd_overestimates():
+    # a nearly flat (all-pass like) weighted closed loop met in the Riccati bisection on load case 4:
+    # AB13DD (control.linfnorm, tol 1e-10 and 1e-6 alike) claims 1.14697989 at w = 0, 6.3e-6 above
+    # the gain anywhere on a dense grid; a verified level was rejected because of it
+    from pathlib import Path
+    import json
+    d = json.loads((Path(__file__).parent / "data" / "ab13dd_overestimate.json").read_text())
+    sys = ct.ss(np.array(d["A"]), np.array(d["B"]), np.array(d["C"]), np.array(d["D"]))
+    g_ab, f_ab = (float(v) for v in ct.linfnorm(sys, tol=1e-10))
+    assert g_ab == pytest.approx(1.1469798862, rel=1e-9)
+    assert sigma_max(sys, [f_ab])[0] <= g_ab * (1 - 5e-6)        # not attained where it says
+    gamma, omega = hinf_norm(sys)
+    assert gamma == pytest.approx(1.14697265618, rel=1e-9)
+    assert sigma_max(sys, [omega])[0] == pytest.approx(gamma, rel=1e-9)   # balanced vs given realisation
+    w = np.concatenate([[0.0], np.logspace(-8, 6, 20001)])
+    assert sigma_max(sys, w).max() <= gamma * (1 + 2e-9)
