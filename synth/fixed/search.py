@@ -31,7 +31,7 @@ Approaches (``approach=``)
 Both run on frequency grids that are refined at the exact peak frequencies
 between rounds.  Certification is independent of the optimiser
 (:mod:`synth.fixed.certify`): closed-loop eigenvalues of the full
-interconnection on every plant, exact H-inf norms (Hamiltonian, SLICOT AB13DD),
+interconnection on every plant, exact H-inf norms (:func:`derive.lti.hinf_norm`),
 gain/phase margins, a dense grid over the load box.
 
 Seeds respect what :mod:`synth.analysis` proved: an odd number of real
@@ -59,8 +59,9 @@ import numpy as np
 
 from derive.errors import InfeasibleError, InputError, SystemTypeError
 from derive.lti import classify_poles, closed_loop_system, hinf_norm, is_stable
-from synth.analysis import minimal_effort_bound
-from synth.fixed.certify import certify_plant, controller_poles_report, weighted_closed_loop
+from synth.analysis import controller_poles_report, minimal_effort_bound
+from synth.fixed.certify import certify_plant
+from synth.weights import weighted_objective
 from synth.fixed.core import (controller_ss, design_plant_set, frequency_data, grid_objective,
                          load_box_plants, make_structure, theta_from_ss)
 from synth.fixed.seeds import closed_loop_abscissas, reduced_optimum_seeds, stabilising_seeds
@@ -81,7 +82,7 @@ class FixedStructureResult:
         K, in the convention U = K (r - alpha).
     order, structure, approach : int, str, str
     worst_case_gamma : float
-        max over the objective plants of the exact gamma_i (AB13DD).
+        max over the objective plants of the exact gamma_i (:func:`derive.lti.hinf_norm`).
     worst_case_plant : str
         The plant attaining it.
     plant_gammas : tuple of (name, gamma)
@@ -194,7 +195,7 @@ def _refine_grid(w, theta, struct, w0, plants, weights):
     worst = 0.0
     for p in plants.objective:
         try:
-            g, f = hinf_norm(weighted_closed_loop(p.ss, K, weights))
+            g, f = hinf_norm(weighted_objective(p.ss, K, weights))
         except Exception:  # noqa: BLE001 - unstable loop: nothing to add
             worst = np.inf
             continue
@@ -333,7 +334,7 @@ def fixed_structure_search(parameter_set, order=2, structure="tf", weights=None,
     certs, (box_ok, box_worst) = certify_fixed(K, parameter_set, weights, plants, box_grid)
     obj = [c for c in certs if c.role == "objective"]
     worst = max(obj, key=lambda c: c.gamma)
-    poles, n_rhp, has_int = controller_poles_report(K)
+    poles, n_rhp, n_int = controller_poles_report(K)
     nominal = plants.plants[0]
     certified = bool(all(c.stable for c in certs) and box_ok and np.isfinite(worst.gamma))
     return FixedStructureResult(
@@ -345,7 +346,7 @@ def fixed_structure_search(parameter_set, order=2, structure="tf", weights=None,
         ks_norm_nominal=float(obj[0].ks_norm), minimal_effort_bound=minimal_effort_bound(nominal.ss),
         margins=tuple((c.name, c.gain_margin, c.phase_margin_deg) for c in obj),
         controller_poles=tuple(complex(p) for p in poles), n_real_rhp_poles=n_rhp,
-        has_integrator=has_int, objective_history=tuple(history), seed=int(seed),
+        has_integrator=bool(n_int), objective_history=tuple(history), seed=int(seed),
         elapsed=time.perf_counter() - t0, weights=weights,
         details=(("theta", tuple(float(v) for v in th)), ("w0", w0), ("n_seeds", len(seeds)),
                  ("load_box", load_box), ("grid_points", int(grid_k.size)),
@@ -369,7 +370,7 @@ def plant_optima(parameter_set, weights=None):
 
     Uses :func:`synth.riccati.hinfsyn_riccati` (verified bisection on SB10FD) on
     :func:`synth.weights.generalized_plant`; the level is re-checked here with
-    :func:`synth.fixed.certify.weighted_closed_loop` and AB13DD.  No single
+    :func:`synth.weights.weighted_objective` and :func:`derive.lti.hinf_norm`.  No single
     controller of any order can have a worst case below max(gamma) over the
     cases: that maximum is the lower bound of the worst-case gamma target.
     """
