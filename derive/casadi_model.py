@@ -13,15 +13,27 @@ retyped.
 
 ``p`` is in :data:`derive.params.DYNAMIC_PARAMETER_NAMES` order
 (see :meth:`derive.params.VehicleParameters.vector`).
+
+The sympy derivation takes seconds; the generated function is therefore kept
+(CasADi's own serialisation) in the cache directory (``FLYWHEEL_BIKE_CACHE``,
+default ``~/.cache/flywheel-bike``) under a hash of the source of
+:mod:`derive.mechanics` and this module and of the CasADi version, so a new
+process loads it instead of deriving again; any change of the equations
+changes the hash.
 """
 
 from __future__ import annotations
 
 import functools
+import hashlib
+import os
+import tempfile
+from pathlib import Path
 
 import casadi as ca
 import sympy as sp
 
+from . import mechanics
 from .mechanics import equations_of_motion
 
 __all__ = ["dynamics_function", "disturbed_dynamics_function", "sympy_to_casadi", "rk4_hold_function"]
@@ -49,9 +61,37 @@ def sympy_to_casadi(args, exprs, casadi_args):
     return ca.vertcat(*f(*casadi_args))
 
 
+def _cache_path():
+    base = os.environ.get("FLYWHEEL_BIKE_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "flywheel-bike")
+    text = Path(mechanics.__file__).read_bytes() + Path(__file__).read_bytes() + ca.__version__.encode()
+    return Path(base) / f"dynamics_{hashlib.sha256(text).hexdigest()[:20]}.casadi"
+
+
 @functools.lru_cache(maxsize=None)
 def disturbed_dynamics_function():
-    """``casadi.Function`` ẋ = f(x, U, τ_d, p), named ``flywheel_bike_dynamics_disturbed``."""
+    """``casadi.Function`` ẋ = f(x, U, τ_d, p), named ``flywheel_bike_dynamics_disturbed``.
+
+    Loaded from the cache directory when present (see the module docstring).
+    """
+    try:
+        path = _cache_path()
+        return ca.Function.deserialize(path.read_text(encoding="ascii"))
+    except (OSError, RuntimeError, UnicodeDecodeError):
+        pass
+    fn = _derive_disturbed_dynamics()
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+        with os.fdopen(fd, "w", encoding="ascii") as fh:
+            fh.write(fn.serialize())
+        os.replace(tmp, path)
+    except OSError:  # a read-only cache only costs time
+        pass
+    return fn
+
+
+def _derive_disturbed_dynamics():
     eom = equations_of_motion()
     x = ca.SX.sym("x", 3)
     u = ca.SX.sym("u")

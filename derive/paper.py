@@ -25,22 +25,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import control as ct
-import numpy as np
-import scipy.optimize as so
 
 from .errors import InputError
-from .linearize import linear_plant, tf_coefficients
+from .loadbox import box_parameters
 from .params import ParameterSet
+from .reference import COEFFICIENT_TOLERANCE, PlantComparison, PlantFit, Reference, compare_with_reference, fit_reference
 
 __all__ = ["PRINTED_PLANTS", "PrintedPlant", "printed_plant", "PlantFit", "PlantComparison", "compare_with_paper",
            "fit_printed_case", "COEFFICIENT_TOLERANCE"]
 
-#: A printed coefficient reproduces when its relative error is at most this
-#: (half a unit in the 4th significant digit is ≤ 0.05 %; 0.5 % leaves room
-#: for the paper's own rounding of the parameters).
-COEFFICIENT_TOLERANCE = 5e-3
-
-NOMINAL_MASS = 10.024  # kg, Table 1 (m_b without load)
+# COEFFICIENT_TOLERANCE (derive.reference): a printed coefficient reproduces when its relative
+# error is at most 0.5 % (half a unit in the 4th significant digit is <= 0.05 %).
 
 
 @dataclass(frozen=True)
@@ -77,128 +72,39 @@ PRINTED_PLANTS = (
 )
 
 
-@dataclass(frozen=True)
-class PlantFit:
-    """Parameters that reproduce a printed transfer function (see module docstring)."""
-
-    D: float                  # E − I_f, kg m²
-    F: float                  # m_b h_b + m_f h_f, kg m
-    stated_D: float
-    stated_F: float
-    point_mass_m_b: float     # kg, with I_b = m_b h_b²
-    point_mass_h_b: float     # m
-    point_mass_load: float    # kg, m_b − 10.024
-    point_mass_residual: float  # max relative coefficient error of that fit
-    height_only_h_b: float      # m, stated load mass kept, I_b = m_b h_b²
-    height_only_residual: float
-    inertia_only_I_b: float     # kg m², stated load mass and height kept, I_b fitted
-    inertia_only_residual: float
-
-
-@dataclass(frozen=True)
-class PlantComparison:
-    """Derived versus printed transfer function of one case."""
-
-    case: str
-    source: str
-    printed_num: tuple
-    printed_den: tuple
-    derived_num: tuple
-    derived_den: tuple
-    relative_errors: tuple     # |derived/printed − 1| for (b1, a2, a1, a0)
-    max_relative_error: float
-    reproduces: bool
-    fit: PlantFit | None
-
-
-def _coefficients(params):
-    num, den = tf_coefficients(linear_plant(params).ss)
-    if len(num) != 2:
-        raise InputError(f"expected a numerator b1*s (degree 1) but found degree {len(num) - 1}")
-    return np.array([num[0], den[1], den[2], den[3]])
-
-
-def _printed_vector(printed):
-    return np.array([printed.num[0], printed.den[1], printed.den[2], printed.den[3]])
+def _reference(printed):
+    return Reference(tuple(printed.num), tuple(printed.den), printed.source)
 
 
 def fit_printed_case(printed, nominal):
-    """Fit the parameters that reproduce a printed plant.
+    """Fit the parameters that reproduce a printed plant (:func:`derive.reference.fit_reference`).
 
-    ``fit = fit_printed_case(printed, nominal)``
-
-    Parameters
-    ----------
-    printed : PrintedPlant
-    nominal : VehicleParameters
-        Supplies the parameters that are not fitted (flywheel, motor, g).
+    ``fit = fit_printed_case(printed, nominal)``: the stated load is added to
+    the nominal m_b at the stated CoG height, I_b = m_b h_b^2 (Table 1's rule).
 
     Returns
     -------
     PlantFit
     """
-    target = _printed_vector(printed)
-
-    def residual(params):
-        return _coefficients(params) / target - 1.0
-
-    def point_mass(x):
-        m_b, h_b = x
-        return residual(nominal.replace(m_b=m_b, h_b=h_b, I_b=m_b * h_b**2))
-
-    best = None
-    for x0 in ([NOMINAL_MASS + printed.load_mass, printed.h_b], [15.0, 0.05], [30.0, 0.1]):
-        r = so.least_squares(point_mass, x0, bounds=([1e-3, 1e-3], [500.0, 2.0]), x_scale=[10.0, 0.1])
-        if best is None or r.cost < best.cost:
-            best = r
-    m_b, h_b = best.x
-    fitted = nominal.replace(m_b=m_b, h_b=h_b, I_b=m_b * h_b**2)
-    mass = NOMINAL_MASS + printed.load_mass
-    r_h = so.least_squares(lambda x: residual(nominal.replace(m_b=mass, h_b=x[0], I_b=mass * x[0] ** 2)),
-                           [printed.h_b], bounds=([1e-3], [2.0]))
-    r_i = so.least_squares(lambda x: residual(nominal.replace(m_b=mass, h_b=printed.h_b, I_b=x[0])),
-                           [mass * printed.h_b**2], bounds=([1e-6], [50.0]))
-    stated = nominal.replace(m_b=mass, h_b=printed.h_b, I_b=mass * printed.h_b**2)
-    return PlantFit(
-        D=fitted.E - fitted.I_f, F=fitted.F, stated_D=stated.E - stated.I_f, stated_F=stated.F,
-        point_mass_m_b=float(m_b), point_mass_h_b=float(h_b), point_mass_load=float(m_b - NOMINAL_MASS),
-        point_mass_residual=float(np.max(np.abs(best.fun))),
-        height_only_h_b=float(r_h.x[0]), height_only_residual=float(np.max(np.abs(r_h.fun))),
-        inertia_only_I_b=float(r_i.x[0]), inertia_only_residual=float(np.max(np.abs(r_i.fun))),
-    )
+    stated = box_parameters(nominal, printed.load_mass, printed.h_b, inertia="point_mass")
+    return fit_reference(_reference(printed), stated, nominal)
 
 
 def compare_with_paper(parameter_set: ParameterSet, fit=True):
-    """Compare each case of a parameter set with the printed eqs. (36)–(40).
+    """Compare each case of a parameter set with the printed eqs. (36)-(40).
 
     ``comparisons = compare_with_paper(load_parameters())``
 
-    Cases are matched by name (``nominal``, ``case1`` … ``case4``); cases
-    the paper does not print are skipped.
+    Cases are matched by name (``nominal``, ``case1`` ... ``case4``); cases
+    the paper does not print are skipped.  A parameter file carries these
+    plants itself as ``reference`` (``derive/data/paper.toml``); this function
+    checks a parameter set against the paper whatever its file says.
 
     Returns
     -------
     tuple of PlantComparison
     """
-    out = []
     names = set(parameter_set.names)
-    for printed in PRINTED_PLANTS:
-        if printed.case not in names:
-            continue
-        params = parameter_set.case(printed.case).parameters
-        num, den = tf_coefficients(linear_plant(params, printed.case).ss)
-        derived = np.array([num[0], den[1], den[2], den[3]]) if len(num) == 2 else None
-        target = _printed_vector(printed)
-        if derived is None:
-            errors = (float("inf"),) * 4
-        else:
-            errors = tuple(float(e) for e in np.abs(derived / target - 1.0))
-        worst = max(errors)
-        ok = worst <= COEFFICIENT_TOLERANCE
-        out.append(PlantComparison(
-            case=printed.case, source=printed.source, printed_num=printed.num, printed_den=printed.den,
-            derived_num=tuple(float(v) for v in num), derived_den=tuple(float(v) for v in den),
-            relative_errors=errors, max_relative_error=worst, reproduces=ok,
-            fit=None if (ok or not fit) else fit_printed_case(printed, parameter_set.nominal),
-        ))
-    return tuple(out)
+    return tuple(compare_with_reference(p.case, parameter_set.case(p.case).parameters, _reference(p),
+                                        parameter_set.nominal, fit=fit)
+                 for p in PRINTED_PLANTS if p.case in names)

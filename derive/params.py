@@ -38,6 +38,7 @@ __all__ = [
     "load_parameters",
     "parameters_from_dict",
     "default_parameters_path",
+    "PRESETS",
 ]
 
 #: Parameters that enter the equations of motion, in the order of the
@@ -57,6 +58,16 @@ _WHAT = {
     "R": "a resistance", "k": "a gear ratio", "g": "the gravitational acceleration",
     "U_max": "a voltage limit",
 }
+
+#: Presets a file may declare with ``preset = "..."`` in ``[parameters]``: the file describes that
+#: published vehicle, and the run adds the publication's comparisons (claims, printed controllers).
+PRESETS = ("vu-nguyen-2021",)
+#: Keys of ``[parameters]`` that are not parameter values.
+_NOMINAL_EXTRA = ("preset", "description", "reference")
+#: Keys of ``[[load_case]]`` that are not parameter overrides.
+_CASE_EXTRA = ("name", "description", "reference")
+#: Description of the nominal case when ``[parameters]`` has none.
+NOMINAL_DESCRIPTION = "Nominal vehicle"
 
 _NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_\-]*$")
 
@@ -113,6 +124,7 @@ class LoadCase:
     description: str
     parameters: VehicleParameters
     overrides: tuple = ()
+    reference: object = None    # derive.reference.Reference or None
 
 
 @dataclass(frozen=True)
@@ -120,7 +132,10 @@ class ParameterSet:
     """Everything a parameter file defines.
 
     ``cases`` starts with the nominal vehicle (named ``"nominal"``), followed
-    by the ``[[load_case]]`` entries in file order.
+    by the ``[[load_case]]`` entries in file order.  ``load_box`` is the
+    ``[load_box]`` table (:class:`derive.loadbox.LoadBox`) or None (then
+    :func:`derive.loadbox.load_box_of` gives the smallest box holding every
+    case); ``preset`` names the published vehicle the file describes, if any.
     """
 
     source: str
@@ -130,6 +145,8 @@ class ParameterSet:
     tolerance: object = NO_TOLERANCES
     #: The ``[requirements]`` table (:class:`derive.requirements.Requirements`, defaults when absent).
     requirements: object = None
+    load_box: object = None
+    preset: str = None
 
     def case(self, name):
         """The :class:`LoadCase` called ``name``."""
@@ -227,10 +244,13 @@ def parameters_from_dict(data, source="<dict>"):
     problems = []
     if not isinstance(data, dict):
         raise ParameterError([f"expected a table at top level but found {type(data).__name__}"], source)
+    from .loadbox import parse_load_box
+    from .reference import parse_reference
+
     for key in data:
-        if key not in ("parameters", "load_case", "tolerance", "requirements"):
-            problems.append(f"{key}: unknown top-level key; expected 'parameters', 'load_case', 'tolerance' "
-                            f"and 'requirements'")
+        if key not in ("parameters", "load_case", "tolerance", "requirements", "load_box"):
+            problems.append(f"{key}: unknown top-level key; expected 'parameters', 'load_case', 'tolerance', "
+                            f"'requirements' and 'load_box'")
     from .requirements import requirements_from_dict
     requirements, req_problems = requirements_from_dict(data.get("requirements"))
     problems += req_problems
@@ -241,6 +261,18 @@ def parameters_from_dict(data, source="<dict>"):
     elif not isinstance(base, dict):
         problems.append(f"parameters: expected a table but found {type(base).__name__}")
         base = {}
+    extra, base = ({k: v for k, v in base.items() if k in _NOMINAL_EXTRA},
+                   {k: v for k, v in base.items() if k not in _NOMINAL_EXTRA})
+    preset = extra.get("preset")
+    if preset is not None and preset not in PRESETS:
+        problems.append(f"parameters.preset: expected one of {', '.join(map(repr, PRESETS))} but found {preset!r}")
+    nominal_desc = extra.get("description", NOMINAL_DESCRIPTION)
+    if not isinstance(nominal_desc, str):
+        problems.append(f"parameters.description: expected a string but found {type(nominal_desc).__name__}")
+    nominal_ref = None
+    if "reference" in extra:
+        nominal_ref, ps = parse_reference(extra["reference"], "parameters.reference")
+        problems += ps
     problems += _check_values(base, "parameters")
     problems += _physical_problems(base, "parameters")
 
@@ -268,21 +300,35 @@ def parameters_from_dict(data, source="<dict>"):
         desc = case.get("description", "")
         if not isinstance(desc, str):
             problems.append(f"{where}.description: expected a string but found {type(desc).__name__}")
-        overrides = {k: v for k, v in case.items() if k not in ("name", "description")}
+        overrides = {k: v for k, v in case.items() if k not in _CASE_EXTRA}
         problems += _check_values(overrides, where, required=False)
         merged = {**base, **overrides}
         if not _check_values(base, "parameters"):
             problems += _physical_problems(merged, where)
-        parsed_cases.append((name, desc, overrides))
+        ref = None
+        if "reference" in case:
+            ref, ps = parse_reference(case["reference"], f"{where}.reference")
+            problems += ps
+        parsed_cases.append((name, desc, overrides, ref))
     tolerance, tol_problems = tolerances_from_dict(data.get("tolerance"), PARAMETER_NAMES)
     problems += tol_problems
 
+    nominal = None
+    if not problems:
+        nominal = VehicleParameters(**{k: float(base[k]) for k in PARAMETER_NAMES})
+    cases = []
+    if nominal is not None:
+        cases = [LoadCase("nominal", nominal_desc, nominal, (), nominal_ref)]
+        for name, desc, overrides, ref in parsed_cases:
+            params = dataclasses.replace(nominal, **{k: float(v) for k, v in overrides.items()})
+            cases.append(LoadCase(name, desc, params, tuple(sorted((k, float(v)) for k, v in overrides.items())),
+                                  ref))
+    load_box = None
+    if "load_box" in data:
+        load_box, ps = parse_load_box(data["load_box"], nominal, [(c.name, c.parameters) for c in cases])
+        problems += ps
+
     if problems:
         raise ParameterError(problems, source)
-
-    nominal = VehicleParameters(**{k: float(base[k]) for k in PARAMETER_NAMES})
-    cases = [LoadCase("nominal", "Nominal vehicle (Table 1)", nominal, ())]
-    for name, desc, overrides in parsed_cases:
-        params = dataclasses.replace(nominal, **{k: float(v) for k, v in overrides.items()})
-        cases.append(LoadCase(name, desc, params, tuple(sorted((k, float(v)) for k, v in overrides.items()))))
-    return ParameterSet(source, nominal, tuple(cases), tolerance, requirements)
+    return ParameterSet(source, nominal, tuple(cases), tolerance=tolerance, requirements=requirements,
+                        load_box=load_box, preset=preset)

@@ -57,8 +57,9 @@ def test_derive_json_schema(capsys):
     for key in ("num", "den", "A", "B", "C", "D", "poles"):
         assert key in nominal
     assert nominal["den"][0] == 1.0  # monic, descending powers
-    assert len(data["paper_comparison"]) == 5
-    assert [c["reproduces"] for c in data["paper_comparison"]] == [True, True, False, True, False]
+    assert len(data["reference_comparison"]) == 5
+    assert [c["reproduces"] for c in data["reference_comparison"]] == [True, True, False, True, False]
+    assert [c["coefficients"] for c in data["reference_comparison"]] == [["b1", "a2", "a1", "a0"]] * 5
     assert "deriving" in err  # progress goes to stderr only
 
 

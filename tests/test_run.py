@@ -99,7 +99,7 @@ def test_issue6_targets_are_reported_with_numbers(report):
 
 def test_issue6_met_targets(report):
     targets = {t: ok for t, _, _, ok in report.fixed_targets(2)}
-    assert targets["strictly stable on all five plants and the load box"]
+    assert targets["strictly stable on all 5 load cases and the load box"]
     assert targets["recoverable tilt >= 95 % of the physical limit on every case"]
 
 
@@ -165,3 +165,20 @@ def test_assessment_is_deterministic(report):
     again = assess(v.controller, load_parameters(), report.weights)
     assert json.dumps(again.validation.as_dict(), default=str) == json.dumps(v.validation.as_dict(), default=str)
     assert again.gammas == v.gammas
+
+
+def test_paper_preset_keeps_the_whole_claims_ledger(report, claims):
+    """The paper's file (preset "vu-nguyen-2021") gives the complete ledger, under results.json["paper"]."""
+    data = results_dict(report, tuple(claims.values()))
+    assert data["schema"] == "flywheel-bike.results/2" and data["preset"] == "vu-nguyen-2021"
+    assert data["parameters"] == "paper.toml" and "claims" not in data
+    verdicts = [c["verdict"] for c in data["paper"]["claims"]]
+    # the ledger of the paper's vehicle, claim by claim (eqs. (36)-(40) ... section 4.3)
+    assert verdicts == [PARTLY, REFUTED, PARTLY, CONFIRMED, PARTLY, PARTLY, PARTLY, PARTLY, CONFIRMED,
+                        REFUTED, REFUTED, CONFIRMED, REFUTED]
+    assert len(data["paper"]["tables"]) == 7 and data["paper"]["printed_eq13_errata"]
+    rec = data["recommended"]
+    assert rec["name"] and not rec["name"].startswith("paper:")
+    K = controller_from_dict(rec["controller"], rec["name"]).ss
+    for case in load_parameters().cases:
+        assert _closed_loop_max_real(linear_plant(case.parameters).ss, K) < 0, case.name

@@ -69,7 +69,7 @@ def test_R15_marginal_on_the_whole_box(ps):
 def test_bad_inputs(ps):
     K = load_controller("paper:ncfmr2").ss
     with pytest.raises(InputError, match="load_mass: expected a range"):
-        LoadBox(load_mass=(5.0, 1.0))
+        LoadBox(load_mass=(5.0, 1.0), h_b=(0.05, 0.16))
     with pytest.raises(SystemTypeError, match="box: expected LoadBox"):
         robust_stability_box(K, ps.nominal, box=(0, 10))
     with pytest.raises(InputError, match="samples, local_searches"):

@@ -595,12 +595,14 @@ def _cached_limit(params, horizon, intervals):
 
 
 def recovery_cases(controller, params=None, sampled=False, t_sim=30.0, horizon=3.0, intervals=60, progress=None,
-                   compute_delay=0.0):
+                   compute_delay=0.0, limits=None):
     """``cases = recovery_cases(controller, params=None)``: :class:`RecoveryCase` for every load case.
 
     The physical limit depends only on the vehicle and is cached per
-    parameter set within a process.  ``progress`` (callable taking a str) is
-    told about each case.
+    parameter set within a process; ``limits`` (case name -> :class:`PhysicalLimit`,
+    computed with the same ``horizon`` and ``intervals``) supplies limits
+    computed elsewhere.  ``progress`` (callable taking a str) is told about
+    each case.
     """
     as_siso(controller, "controller")
     if params is None:
@@ -614,6 +616,6 @@ def recovery_cases(controller, params=None, sampled=False, t_sim=30.0, horizon=3
             progress(f"recoverable tilt and physical limit: {c.name}")
         rec = recoverable_tilt(controller, c.parameters, sampled=sampled, t_sim=t_sim, simulator=sim,
                                compute_delay=compute_delay)
-        lim = _cached_limit(c.parameters, float(horizon), int(intervals))
+        lim = (limits or {}).get(c.name) or _cached_limit(c.parameters, float(horizon), int(intervals))
         out.append(RecoveryCase(c.name, rec, lim))
     return tuple(out)

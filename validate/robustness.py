@@ -1,13 +1,13 @@
 """Robust stability over a continuous box of loads, from the derived model.
 
-The box (section 3.2 of the paper spans it with four load cases): a load of
-mass m_L in [0, 10] kg added to the vehicle body (m_b = m_b0 + m_L), with the
-loaded body's centre of gravity at height h_b in [0.05, 0.16] m, and the
-body inertia by the point-mass convention of Table 1, I_b = m_b h_b^2 (the
-nominal I_b = 0.1105 equals 10.024 * 0.105^2 to 4 digits; the load cases of
-derive's parameter file use the same rule).  Every other parameter is the
-nominal one.  The plant at each point is derive's linearisation
-(:func:`derive.linear_plant`), not an interpolation of the printed cases.
+The box is the parameter file's (:mod:`derive.loadbox`, the one definition):
+a load of mass m_L in a range added to the vehicle body (m_b = m_b0 + m_L),
+with the loaded body's centre of gravity at height h_b in a range, and the
+body inertia by the box's rule (I_b = m_b h_b^2, or the nominal I_b).  By
+default it is the smallest box holding every load case of the file.  Every
+other parameter is the nominal one.  The plant at each point is derive's
+linearisation (:func:`derive.linear_plant`), not an interpolation of the
+load cases.
 
 At each point the full interconnection A_cl (plant + controller states) is
 formed and its largest real part computed.  The worst case (largest real
@@ -31,7 +31,6 @@ projections", SIAM J. Sci. Comput. 30, 2008 (scipy.stats.qmc.Sobol).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -41,41 +40,12 @@ from scipy.stats import qmc
 
 from derive.errors import InputError, SystemTypeError
 from derive.linearize import linear_plant, matrices
+from derive.loadbox import LoadBox, box_parameters, load_box_of
 from derive.params import VehicleParameters, load_parameters
 
 from derive.lti import as_siso, classify_poles, closed_loop_matrix, closed_loop_system, stability_tolerance
 
 __all__ = ["LoadBox", "BoxResult", "box_parameters", "box_max_real_pole", "robust_stability_box"]
-
-
-@dataclass(frozen=True)
-class LoadBox:
-    """The continuous load box: load mass (kg) and loaded CoG height h_b (m) ranges."""
-
-    load_mass: tuple = (0.0, 10.0)
-    h_b: tuple = (0.05, 0.16)
-
-    def __post_init__(self):
-        for name, (lo, hi) in (("load_mass", self.load_mass), ("h_b", self.h_b)):
-            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
-                raise InputError(f"{name}: expected a range (lo, hi) with lo <= hi but found {(lo, hi)!r}")
-        if self.load_mass[0] < 0 or self.h_b[0] <= 0:
-            raise InputError(f"expected load_mass >= 0 and h_b > 0 but found {self.load_mass!r}, {self.h_b!r}")
-
-    @property
-    def bounds(self):
-        return (self.load_mass, self.h_b)
-
-
-def box_parameters(nominal, load_mass, h_b, validate=True):
-    """``p = box_parameters(nominal, load_mass, h_b)``: the vehicle with a load (point-mass I_b = m_b h_b^2).
-
-    ``validate=False`` skips the parameter checks (for points inside a box
-    that :class:`LoadBox` has already checked).
-    """
-    m_b = nominal.m_b + float(load_mass)
-    changes = dict(m_b=m_b, h_b=float(h_b), I_b=m_b * float(h_b) ** 2)
-    return nominal.replace(**changes) if validate else dataclasses.replace(nominal, **changes)
 
 
 class _ClosedLoopSpectrum:
@@ -106,10 +76,10 @@ def _max_real(controller, params):
     return _ClosedLoopSpectrum(controller)(params)
 
 
-def box_max_real_pole(controller, load_mass, h_b, nominal=None):
+def box_max_real_pole(controller, load_mass, h_b, nominal=None, inertia="point_mass"):
     """``re = box_max_real_pole(controller, load_mass, h_b)``: largest real part of the interconnection's poles."""
     nominal = load_parameters().nominal if nominal is None else nominal
-    return _max_real(controller, box_parameters(nominal, load_mass, h_b))[0]
+    return _max_real(controller, box_parameters(nominal, load_mass, h_b, inertia=inertia))[0]
 
 
 @dataclass(frozen=True)
@@ -155,7 +125,7 @@ class BoxResult:
         """JSON-ready fields (the ``box`` entry of ``flywheel-bike validate --json``)."""
         return {
             "load_mass_kg": list(self.box.load_mass), "h_b_m": list(self.box.h_b),
-            "inertia_rule": "I_b = m_b * h_b^2 (point mass, Table 1)",
+            "inertia": self.box.inertia, "inertia_rule": self.box.inertia_rule,
             "worst_max_real_pole": self.worst_max_real_pole,
             "worst_load_mass_kg": self.worst_load_mass, "worst_h_b_m": self.worst_h_b,
             "worst_max_real_pole_off_axis": self.worst_max_real_pole_off_axis,
@@ -168,14 +138,16 @@ class BoxResult:
 
 
 def robust_stability_box(controller, nominal=None, box=None, samples=512, seed=0, local_searches=4):
-    """``res = robust_stability_box(controller, nominal=None, box=LoadBox(), samples=512, seed=0)``.
+    """``res = robust_stability_box(controller, nominal=None, box=None, samples=512, seed=0)``.
 
     Parameters
     ----------
     controller : control.StateSpace
     nominal : VehicleParameters, optional
-        The unloaded vehicle (the paper's Table 1 by default).
-    box : LoadBox, optional
+        The unloaded vehicle (the shipped parameter file's by default).
+    box : derive.loadbox.LoadBox, optional
+        The load box (:func:`derive.loadbox.load_box_of` of the shipped
+        parameter file by default; pass ``load_box_of(parameter_set)``).
     samples : int
         Scrambled Sobol points (rounded up to a power of 2), plus the 4 corners.
     seed : int
@@ -191,7 +163,7 @@ def robust_stability_box(controller, nominal=None, box=None, samples=512, seed=0
     nominal = load_parameters().nominal if nominal is None else nominal
     if not isinstance(nominal, VehicleParameters):
         raise SystemTypeError(f"nominal: expected VehicleParameters but found {type(nominal).__name__}")
-    box = LoadBox() if box is None else box
+    box = load_box_of(load_parameters()) if box is None else box
     if not isinstance(box, LoadBox):
         raise SystemTypeError(f"box: expected LoadBox but found {type(box).__name__}")
     if not (isinstance(samples, int) and samples >= 1 and isinstance(local_searches, int) and local_searches >= 0):
@@ -205,7 +177,7 @@ def robust_stability_box(controller, nominal=None, box=None, samples=512, seed=0
     corners = np.array([[lo[0], lo[1]], [lo[0], hi[1]], [hi[0], lo[1]], [hi[0], hi[1]]])
     pts = np.vstack([pts, corners])
     spectrum = _ClosedLoopSpectrum(controller)
-    vals = np.array([spectrum(box_parameters(nominal, *q, validate=False)) for q in pts])
+    vals = np.array([spectrum(box.parameters(nominal, *q, validate=False)) for q in pts])
     mr, mr_off, n_on, tol = vals[:, 0], vals[:, 1], vals[:, 2], vals[:, 3]
     stable = mr < -tol
     marginal = vals[:, 4] > 0
@@ -217,7 +189,7 @@ def robust_stability_box(controller, nominal=None, box=None, samples=512, seed=0
 
         def neg(q):
             q = np.clip(q, lo, hi)
-            return -spectrum(box_parameters(nominal, *q, validate=False))[index]
+            return -spectrum(box.parameters(nominal, *q, validate=False))[index]
 
         for q0 in starts:
             if not np.all(hi > lo):
@@ -236,7 +208,7 @@ def robust_stability_box(controller, nominal=None, box=None, samples=512, seed=0
         worst_off, wq_off = worst, wq
     n = len(pts)
     frac = float(np.mean(stable))
-    wp = box_parameters(nominal, *wq)
+    wp = box.parameters(nominal, *wq)
     robust = bool(np.all(stable) and worst < -stability_tolerance(closed_loop_system(linear_plant(wp).ss, controller).A))
     return BoxResult(worst, float(wq[0]), float(wq[1]), worst_off, float(wq_off[0]), float(wq_off[1]),
                      frac, float(math.sqrt(frac * (1 - frac) / n)), float(np.mean(stable | marginal)), robust,

@@ -45,13 +45,9 @@ from derive.lti import as_siso, evalfr
 
 __all__ = ["STRUCTURES", "Structure", "make_structure", "controller_ss", "theta_from_ss",
            "DesignPlant", "PlantSet", "design_plant_set", "load_box_plants",
-           "eval_weight", "FrequencyData", "frequency_data", "grid_objective", "responses", "LOAD_BOX"]
+           "eval_weight", "FrequencyData", "frequency_data", "grid_objective", "responses"]
 
 STRUCTURES = ("tf", "pd")
-
-#: The load box of the validation issue: a load of 0..10 kg added to m_b, CoG height
-#: h_b in 0.05..0.16 m, I_b = m_b h_b^2 (point-mass convention of Table 1).
-LOAD_BOX = {"load_mass": (0.0, 10.0), "h_b": (0.05, 0.16)}
 
 
 @dataclass(frozen=True)
@@ -173,21 +169,23 @@ class PlantSet:
 
 
 def load_box_plants(parameter_set, n_mass=3, n_height=3, base=None):
-    """plants = load_box_plants(ps, n_mass, n_height): a grid over the load box.
+    """plants = load_box_plants(ps, n_mass, n_height): a grid over the parameter file's load box.
 
-    Load mass in ``LOAD_BOX['load_mass']`` added to the nominal m_b, h_b in
-    ``LOAD_BOX['h_b']``, I_b = m_b h_b^2.  Returns a tuple of ``(name, ss)``.
+    The box is :func:`derive.loadbox.load_box_of` (the file's ``[load_box]``,
+    or the smallest box holding every load case): load mass added to the
+    nominal m_b, CoG height h_b, I_b by the box's rule.  Returns a tuple of
+    ``(name, ss)``.
     """
     from derive import linear_plant
+    from derive.loadbox import load_box_of
 
     nom = base if base is not None else parameter_set.nominal
+    box = load_box_of(parameter_set)
     out = []
-    for m in np.linspace(*LOAD_BOX["load_mass"], n_mass):
-        for h in np.linspace(*LOAD_BOX["h_b"], n_height):
-            mb = nom.m_b + m
-            p = nom.replace(m_b=mb, h_b=h, I_b=mb * h * h)
-            name = f"box_m{m:g}kg_h{h * 1000:.0f}mm".replace(".", "p")
-            out.append((name, linear_plant(p, name).ss))
+    for m, h in box.grid(n_mass, n_height):
+        p = box.parameters(nom, m, h)
+        name = f"box_m{m:g}kg_h{h * 1000:.0f}mm".replace(".", "p")
+        out.append((name, linear_plant(p, name).ss))
     return tuple(out)
 
 

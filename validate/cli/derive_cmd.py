@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import numpy as np
 import sympy as sp
@@ -10,8 +11,8 @@ import sympy as sp
 from derive.io import dumps_json, progress
 from derive.linearize import PRINTED_B_ERRATA, linear_plant, linearization, tf_coefficients
 from derive.mechanics import equations_of_motion
-from derive.paper import COEFFICIENT_TOLERANCE, compare_with_paper
 from derive.params import load_parameters
+from derive.reference import COEFFICIENT_TOLERANCE, compare_references
 
 __all__ = ["register", "derive_report"]
 
@@ -19,7 +20,8 @@ __all__ = ["register", "derive_report"]
 def register(subparsers):
     p = subparsers.add_parser(
         "derive", help="derive the equations of motion and the linear models of every load case",
-        description="Derive the Lagrange equations, linearise them, and compare with eqs. (36)-(40).")
+        description="Derive the Lagrange equations, linearise them, and compare each load case with the "
+                    "reference transfer function the parameter file gives for it.")
     p.add_argument("--params", metavar="FILE", help="parameter file (TOML); the paper's values by default")
     p.add_argument("--json", action="store_true", help="print only JSON on stdout")
     p.set_defaults(func=_run)
@@ -37,8 +39,20 @@ def _poly_str(coeffs, var="s"):
     return " ".join(terms).lstrip("+") if terms else "0"
 
 
+def _compared(num, den, names):
+    """The coefficients called ``names`` (b2 b1 b0 a2 a1 a0) of num/den with a monic denominator."""
+    num = [0.0] * (3 - len(num)) + [v / den[0] for v in num]
+    values = dict(zip(("b2", "b1", "b0", "a2", "a1", "a0"), num + [v / den[0] for v in den[1:]]))
+    return [values[n] for n in names]
+
+
 def derive_report(parameter_set):
-    """The data of ``flywheel-bike derive`` as a plain dict (JSON schema of the CLI)."""
+    """The data of ``flywheel-bike derive`` as a plain dict (JSON schema of the CLI).
+
+    ``reference_comparison`` holds one entry per case that carries a
+    ``reference`` in the parameter file (:func:`derive.reference.compare_references`);
+    ``printed_eq13_errata`` is present when the file describes the paper's vehicle.
+    """
     cases = {}
     for case in parameter_set.cases:
         plant = linear_plant(case.parameters, case.name)
@@ -53,47 +67,60 @@ def derive_report(parameter_set):
             "poles": [[float(p.real), float(p.imag)] for p in poles],
         }
     comparison = []
-    for c in compare_with_paper(parameter_set):
+    for c in compare_references(parameter_set):
         entry = {
-            "case": c.case, "source": c.source, "printed_num": list(c.printed_num),
-            "printed_den": list(c.printed_den), "derived_num": list(c.derived_num),
-            "derived_den": list(c.derived_den), "relative_errors": list(c.relative_errors),
+            "case": c.case, "source": c.source, "reference_num": list(c.reference_num),
+            "reference_den": list(c.reference_den), "derived_num": list(c.derived_num),
+            "derived_den": list(c.derived_den), "coefficients": list(c.coefficients),
+            "relative_errors": list(c.relative_errors),
             "max_relative_error": c.max_relative_error, "tolerance": COEFFICIENT_TOLERANCE,
             "reproduces": c.reproduces,
         }
         if c.fit is not None:
             entry["fit"] = {k: getattr(c.fit, k) for k in c.fit.__dataclass_fields__}
         comparison.append(entry)
-    return {"parameters": parameter_set.source, "cases": cases, "paper_comparison": comparison,
-            "printed_eq13_errata": list(PRINTED_B_ERRATA)}
+    out = {"parameters": Path(parameter_set.source).name, "cases": cases, "reference_comparison": comparison}
+    if parameter_set.preset == "vu-nguyen-2021":
+        out["printed_eq13_errata"] = list(PRINTED_B_ERRATA)
+    return out
 
 
 def _human(report, eom, lin):
     out = []
+    paper = "printed_eq13_errata" in report
     out.append("Equations of motion (Lagrange, q = (alpha, delta)), each = 0:")
-    for label, eq in zip(("alpha [eq. (7)]", "delta [eq. (10)]"), eom.lagrange_equations):
+    labels = ("alpha [eq. (7)]", "delta [eq. (10)]") if paper else ("alpha", "delta")
+    for label, eq in zip(labels, eom.lagrange_equations):
         out.append(f"  {label}: {sp.sstr(eq)}")
-    out.append("Linearisation at the upright equilibrium, x = [alpha, alpha_dot, delta_dot] [eqs. (12)-(13)]:")
+    out.append("Linearisation at the upright equilibrium, x = [alpha, alpha_dot, delta_dot]"
+               + (" [eqs. (12)-(13)]:" if paper else ":"))
     out.append(f"  A = {sp.sstr(lin.A)}")
     out.append(f"  B = {sp.sstr(lin.B)}")
-    out.append("  Printed eq. (13) differs from the derivation:")
-    for e in report["printed_eq13_errata"]:
-        out.append(f"    {e}")
+    if paper:
+        out.append("  Printed eq. (13) differs from the derivation:")
+        for e in report["printed_eq13_errata"]:
+            out.append(f"    {e}")
     out.append("")
     for name, c in report["cases"].items():
         poles = ", ".join(f"{re:.4g}" + (f"{im:+.4g}j" if im else "") for re, im in c["poles"])
         out.append(f"{name}: {c['description']}")
         out.append(f"  W(s) = ({_poly_str(c['num'])}) / ({_poly_str(c['den'])})")
         out.append(f"  poles: {poles}")
+    if not report["reference_comparison"]:
+        out.append("No load case of the parameter file carries a reference transfer function "
+                   "(reference = { num, den, source }); nothing to compare.")
+        return "\n".join(out)
     out.append("")
-    out.append("Against the paper (coefficients b1, a2, a1, a0 of b1 s/(s^3 + a2 s^2 + a1 s + a0)):")
-    out.append(f"  {'case':8s} {'source':18s} {'printed':>38s} {'derived':>42s} {'max rel err':>11s}  verdict")
-    for c in report["paper_comparison"]:
-        pr = [c["printed_num"][0]] + c["printed_den"][1:]
-        de = [c["derived_num"][0]] + c["derived_den"][1:]
+    out.append("Against the reference transfer functions of the parameter file (monic denominators; "
+               "compared coefficients in brackets):")
+    out.append(f"  {'case':8s} {'source':18s} {'reference':>38s} {'derived':>42s} {'max rel err':>11s}  verdict")
+    for c in report["reference_comparison"]:
+        pr = _compared(c["reference_num"], c["reference_den"], c["coefficients"])
+        de = _compared(c["derived_num"], c["derived_den"], c["coefficients"])
         verdict = "reproduces" if c["reproduces"] else "DOES NOT reproduce"
         out.append(f"  {c['case']:8s} {c['source']:18s} {' '.join(f'{v:9.4g}' for v in pr):>38s} "
-                   f"{' '.join(f'{v:10.4g}' for v in de):>42s} {c['max_relative_error']:11.2%}  {verdict}")
+                   f"{' '.join(f'{v:10.4g}' for v in de):>42s} {c['max_relative_error']:11.2%}  {verdict}"
+                   f"  [{' '.join(c['coefficients'])}]")
         if "fit" in c:
             f = c["fit"]
             out.append(f"      identifiable: E-I_f = {f['D']:.4g} (stated {f['stated_D']:.4g}) kg m^2, "

@@ -2,7 +2,9 @@
 
 ``flywheel-bike run [--params FILE] [--out DIR] [--json] [--scheduler tcp://HOST:PORT]``
 
-DIR defaults to ``./flywheel-bike-report``.  The directory is replaced
+DIR defaults to ``./flywheel-bike-report``; it receives report.md, figures/,
+results.json and controller/ (the recommended controller's file and C code,
+:func:`validate.report.recommend.recommend`).  The directory is replaced
 atomically (an interrupted run leaves the previous one intact); two runs give
 the same ``results.json``.  The summary table goes to stdout (only JSON with
 ``--json``), progress to stderr.
@@ -18,7 +20,8 @@ from derive.params import load_parameters
 
 from validate.report.claims import evaluate_claims
 from validate.report.pipeline import run_pipeline
-from validate.report.writer import SUMMARY_HEADER, summary_rows, write_run_outputs
+from validate.report.recommend import recommend
+from validate.report.writer import summary_header, summary_rows, write_run_outputs
 
 __all__ = ["register", "DEFAULT_OUT"]
 
@@ -53,19 +56,27 @@ def _run(args):
     t0 = time.perf_counter()
     report = run_pipeline(ps, progress=progress, **({"scheduler": scheduler} if scheduler else {}))
     claims = evaluate_claims(report)
-    progress("[run] writing report, figures and results.json ...")
+    rec = recommend(report)
+    progress("[run] writing report, figures, results.json and the recommended controller ...")
     t1 = time.perf_counter()
-    out = write_run_outputs(report, claims, args.out, timings=report.timings)
+    out = write_run_outputs(report, claims, args.out, timings=report.timings, recommendation=rec)
     total = time.perf_counter() - t0
     progress(f"[run] done in {total:.1f} s (figures {time.perf_counter() - t1:.1f} s): {out}")
-    rows = summary_rows(report)
+    rows, header = summary_rows(report), summary_header(report)
     if args.json:
-        sys.stdout.write(dumps_json({"out": str(out), "summary": [dict(zip(SUMMARY_HEADER, r)) for r in rows],
-                                     "claims": [c.as_dict() for c in claims]}) + "\n")
+        doc = {"out": str(out), "recommended": rec.name, "summary": [dict(zip(header, r)) for r in rows]}
+        if report.is_paper:
+            doc["claims"] = [c.as_dict() for c in claims]
+        sys.stdout.write(dumps_json(doc) + "\n")
     else:
-        print(_format_table(SUMMARY_HEADER, rows))
+        print(_format_table(header, rows))
         print()
         for c in claims:
             print(f"claim {c.number:2d} [{c.verdict:9s}] {c.claim} ({c.source})")
+        if rec.name is not None:
+            print(f"recommended: {rec.name}: {rec.why}")
+            print(f"controller: {out}/controller/recommended.json, C code in {out}/controller/")
+        else:
+            print(f"recommended: none; {rec.why}")
         print(f"\nreport: {out}/report.md")
     return 0

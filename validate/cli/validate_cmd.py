@@ -48,6 +48,7 @@ from derive.controllers import load_controller
 from derive.errors import InputError
 from derive.io import dumps_json, progress
 from derive.linearize import linear_plant
+from derive.loadbox import load_box_of
 from derive.params import load_parameters
 
 from derive.lti import as_siso
@@ -72,8 +73,12 @@ class ValidationCase:
     def as_dict(self):
         d = self.linear.as_dict()
         r = self.recovery
-        d.update({"S_inf_min": self.S_inf_min, "T_inf_min": self.T_inf_min, "KS_inf_min": self.KS_inf_min,
-                  "recoverable_tilt_deg": r.recoverable.tilt_deg,
+        d.update({"S_inf_min": self.S_inf_min, "T_inf_min": self.T_inf_min, "KS_inf_min": self.KS_inf_min})
+        if r is None:   # not computed (validate_controller(recovery="robust") on a non-robust controller)
+            d.update({k: None for k in ("recoverable_tilt_deg", "recoverable_first_failure_deg", "linear_gate",
+                                        "physical_limit_deg", "recoverable_fraction")})
+            return d
+        d.update({"recoverable_tilt_deg": r.recoverable.tilt_deg,
                   "recoverable_first_failure_deg": r.recoverable.first_failure_deg,
                   "linear_gate": r.recoverable.linear_gate,
                   "physical_limit_deg": r.limit.limit_deg, "recoverable_fraction": r.fraction})
@@ -102,7 +107,8 @@ class ValidationReport:
 
 
 def validate_controller(controller, parameter_set=None, name="controller", source="", sampled=False, Ts=0.01,
-                        box_samples=512, seed=0, t_sim=30.0, report_progress=None, compute_delay=0.0):
+                        box_samples=512, seed=0, t_sim=30.0, report_progress=None, compute_delay=0.0,
+                        recovery="all", limits=None):
     """``rep = validate_controller(K, parameter_set=None, name="R15")``: everything ``flywheel-bike validate`` reports.
 
     Parameters
@@ -123,6 +129,13 @@ def validate_controller(controller, parameter_set=None, name="controller", sourc
         Called with a message before each long step (e.g. derive.io.progress).
     compute_delay : float
         Sampled only: U is held for this long (s) after each sample instant.
+    recovery : {"all", "robust", "none"}
+        ``"robust"``: the nonlinear recoverable tilt only when the controller is
+        strictly stable on every load case and over the load box; ``"none"``:
+        not at all (the cases' ``recovery`` is then None).
+    limits : dict, optional
+        Case name -> :class:`validate.recoverable.PhysicalLimit` already computed
+        (:func:`validate.recoverable.physical_limit` with its defaults).
 
     Returns
     -------
@@ -138,9 +151,15 @@ def validate_controller(controller, parameter_set=None, name="controller", sourc
     for c in ps.cases:
         plant = linear_plant(c.parameters, c.name).ss
         linear.append((analyze_closed_loop(plant, controller, c.name), performance_limits(plant)))
-    recov = recovery_cases(controller, ps, sampled=sampled, t_sim=t_sim, progress=say, compute_delay=compute_delay)
+    if recovery not in ("all", "robust", "none"):
+        raise InputError(f"recovery: expected 'all', 'robust' or 'none' but found {recovery!r}")
     say(f"validate {name}: robust stability over the load box ({box_samples} samples)")
-    box = robust_stability_box(controller, nominal=ps.nominal, samples=box_samples, seed=seed)
+    box = robust_stability_box(controller, nominal=ps.nominal, box=load_box_of(ps), samples=box_samples, seed=seed)
+    if recovery == "all" or (recovery == "robust" and box.robustly_stable and all(lin.stable for lin, _ in linear)):
+        recov = recovery_cases(controller, ps, sampled=sampled, t_sim=t_sim, progress=say, limits=limits,
+                               compute_delay=compute_delay)
+    else:
+        recov = (None,) * len(linear)
     cases = tuple(ValidationCase(lin.case, lin, lim.sensitivity_peak_min, lim.complementary_peak_min,
                                  lim.effort_min, rec)
                   for (lin, lim), rec in zip(linear, recov))
@@ -226,7 +245,7 @@ def _human(rep):
                + ", ".join(f"{c.case} {_fmt(c.linear.max_real_pole_off_axis, '.3g')}" for c in rep.cases) + ")")
     b = rep.box
     out.append(f"Load box: load {b.box.load_mass[0]:g}-{b.box.load_mass[1]:g} kg, h_b {b.box.h_b[0]:g}-"
-               f"{b.box.h_b[1]:g} m, I_b = m_b h_b^2; {b.samples} samples (seed {b.seed}) + local search")
+               f"{b.box.h_b[1]:g} m, {b.box.inertia_rule}; {b.samples} samples (seed {b.seed}) + local search")
     out.append(f"  worst max Re pole {_fmt(b.worst_max_real_pole, '.4g')} at load {b.worst_load_mass:.3g} kg, "
                f"h_b {b.worst_h_b:.4g} m; off the axis {_fmt(b.worst_max_real_pole_off_axis, '.4g')}")
     out.append(f"  stable fraction {b.stable_fraction:.1%} (+- {b.stable_fraction_se:.1%}), stable or marginal "

@@ -63,12 +63,13 @@ def _stability_verdict(verdicts):
     return PARTLY
 
 
-def _recovery_summary(verdict, tilt_deg=2.0):
+def _recovery_summary(verdict, tilt_deg=2.0, u_max=15.0):
     parts = [f"{r.case} {r.recoverable.tilt_deg:.2f}/{r.limit.limit_deg:.2f} deg" for r in verdict.recovery]
     below = [r.case for r in verdict.recovery if r.recoverable.tilt_deg < tilt_deg]
     text = "recoverable tilt / physical limit with |U| <= U_max: " + ", ".join(parts)
     if below:
-        text += f"; from the paper's {tilt_deg:g} deg initial tilt the 15 V vehicle falls on {', '.join(below)}"
+        text += (f"; from the paper's {tilt_deg:g} deg initial tilt the {u_max:g} V vehicle falls on "
+                 f"{', '.join(below)}")
     return text
 
 
@@ -82,15 +83,24 @@ def _split_distance():
 
 
 def evaluate_claims(report):
-    """``claims = evaluate_claims(report)``: tuple of :class:`Claim`."""
+    """``claims = evaluate_claims(report)``: tuple of :class:`Claim`.
+
+    Empty unless the report is of the paper's vehicle (``preset = "vu-nguyen-2021"``).
+    """
+    if not getattr(report, "is_paper", True):
+        return ()
     V = report.verdict
+    u_max = dict(report.case_parameters)["nominal"].U_max
+
+    def _recovery(verdict):
+        return _recovery_summary(verdict, u_max=u_max)
     claims = []
 
     def add(claim, source, verdict, evidence):
         claims.append(Claim(len(claims) + 1, claim, source, verdict, evidence))
 
     # 1. the plant models
-    comp = report.derive["paper_comparison"]
+    comp = report.derive["reference_comparison"]
     ok = [c["case"] for c in comp if c["reproduces"]]
     bad = [c for c in comp if not c["reproduces"]]
     verdict = CONFIRMED if not bad else (PARTLY if ok else REFUTED)
@@ -120,7 +130,7 @@ def evaluate_claims(report):
         "eqs. (41)-(42), Figs. 8-9", _stability_verdict([r15]),
         f"{_poles_summary(r15)}; {_printed_summary(r15)}. The pole at s = 0 is R(s)'s printed double pole "
         f"at 0 meeting the plant's zero at 0 (not asymptotically stable: a constant flywheel speed is never "
-        f"corrected). {_recovery_summary(r15)}.")
+        f"corrected). {_recovery(r15)}.")
 
     # 4. split
     d = _split_distance()
@@ -145,7 +155,7 @@ def evaluate_claims(report):
     ev = "; ".join(f"{v.controller.key}: {_poles_summary(v)}" for v in v4)
     if working:
         ev += (" | but our own 4th-order reductions " + ", ".join(working) + " of the same R(s) are not unstable: "
-               + "; ".join(f"{v.controller.key}: {_poles_summary(v)}, {_recovery_summary(v)}"
+               + "; ".join(f"{v.controller.key}: {_poles_summary(v)}, {_recovery(v)}"
                            for v in ours4 if v.controller.key in working))
     add("The 4th-order controllers of Table 2 cannot stabilise the vehicle.", "Table 2, Fig. 11",
         (PARTLY if working else CONFIRMED) if nominal_unstable else REFUTED, ev)
@@ -154,7 +164,7 @@ def evaluate_claims(report):
     v5 = [V("paper:balancmr5"), V("paper:bstmr5")]
     add("The 5th-order controllers of Table 3 stabilise the vehicle from a 2 deg initial tilt.",
         "Table 3, Fig. 13", _stability_verdict(v5),
-        " | ".join(f"{v.controller.key}: {_poles_summary(v)}; {_recovery_summary(v)}" for v in v5))
+        " | ".join(f"{v.controller.key}: {_poles_summary(v)}; {_recovery(v)}" for v in v5))
 
     # 8. zilouchian fails
     vz = V("paper:zilouchian2")
@@ -168,7 +178,7 @@ def evaluate_claims(report):
     vn = V("paper:ncfmr2")
     add("The ncfmr 2nd-order controller stabilises the vehicle.", "Table 4, Fig. 16", _stability_verdict([vn]),
         f"{_poles_summary(vn)}; {_printed_summary(vn)}; load box stable fraction {vn.box.stable_fraction:.3f}; "
-        f"{_recovery_summary(vn)}")
+        f"{_recovery(vn)}")
 
     # 10./11. zhou
     vh = V("paper:zhou2")

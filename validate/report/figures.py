@@ -47,7 +47,7 @@ def _save(fig, path):
     return path
 
 
-def plants_bode_figure(path, derived, printed, omega=None):
+def plants_bode_figure(path, derived, printed, omega=None, title=None, reference_label="printed"):
     """Fig. 5: Bode diagrams of the derived plants and of the printed eqs. (36)–(40).
 
     ``plants_bode_figure(path, {"nominal": ss, ...}, {"nominal": ss, ...})``
@@ -56,7 +56,7 @@ def plants_bode_figure(path, derived, printed, omega=None):
     fig, (ax_m, ax_p) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for i, name in enumerate(derived):
-        for style, table, tag in (("-", derived, "derived"), ("--", printed, "printed")):
+        for style, table, tag in (("-", derived, "derived"), ("--", printed, reference_label)):
             if name not in table:
                 continue
             resp = table[name].frequency_response(omega)
@@ -68,7 +68,8 @@ def plants_bode_figure(path, derived, printed, omega=None):
     ax_p.set_ylabel("phase (deg)")
     ax_p.set_xlabel("ω (rad/s)")
     ax_m.legend(fontsize=7, ncol=2)
-    ax_m.set_title("Fig. 5: plants of every load case, derived (solid) and printed eqs. (36)-(40) (dashed)")
+    ax_m.set_title(title or "Fig. 5: plants of every load case, derived (solid) and printed eqs. (36)-(40) (dashed)",
+                   fontsize=9)
     for ax in (ax_m, ax_p):
         ax.grid(True, which="both", alpha=0.3)
     return _save(fig, path)
@@ -100,7 +101,7 @@ def tilt_response_figure(path, title, curves, t_final=20.0, initial_tilt_deg=2.0
             axes[0, col].plot(res.time, alpha, label=label, lw=1.1)
             axes[1, col].plot(res.time, u, lw=1.1)
             axes[2, col].plot(res.time, speed, lw=1.1)
-        axes[0, col].set_title("no voltage limit (paper)" if col == 0 else f"|U| <= {U_max:g} V")
+        axes[0, col].set_title("no voltage limit" if col == 0 else f"|U| <= {U_max:g} V")
         axes[2, col].set_xlabel("t (s)")
     axes[0, 0].set_ylabel("α (deg)")
     axes[1, 0].set_ylabel("U (V)")
@@ -113,7 +114,7 @@ def tilt_response_figure(path, title, curves, t_final=20.0, initial_tilt_deg=2.0
     return _save(fig, path)
 
 
-def singular_values_figure(path, series):
+def singular_values_figure(path, series, title=None):
     """Hankel (or method-specific) singular values of the reductions.
 
     ``singular_values_figure(path, {"balancmr": sv, ...})``
@@ -125,7 +126,7 @@ def singular_values_figure(path, series):
             ax.semilogy(np.arange(1, sv.size + 1), sv, "o-", label=name, ms=3)
     ax.set_xlabel("index")
     ax.set_ylabel("singular value")
-    ax.set_title("Singular values of the reductions of R(s) (eqs. (41)-(42))")
+    ax.set_title(title or "Singular values of the reductions of R(s) (eqs. (41)-(42))")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     return _save(fig, path)

@@ -7,15 +7,32 @@ the same ``results.json``.
 
 Controllers assessed
 --------------------
-* the paper's printed controllers (``paper:R15`` and the rows of Tables 2–4);
-* our reductions of ``paper:R15`` with the same methods and orders;
-* our RH∞ designs on the nominal plant (Youla/Nevanlinna–Pick, LMI, Riccati);
-* our fixed-structure designs of orders 1–3 for all load cases at once.
+For every vehicle:
 
-Each is checked on the derived load cases (from the parameter file) and on
-the paper's printed plants, eqs. (36)–(40) (closed-loop poles of the full
-interconnection); the checks of the derived cases (load box, recoverable
-tilt, physical limit) are the same for every controller (:func:`validate.cli.validate_cmd.validate_controller`).
+* the RH∞ designs on the nominal plant of the file (Youla/Nevanlinna–Pick, LMI, Riccati);
+* the fixed-structure designs of orders 1–3 for all load cases and the load box at once.
+
+For a vehicle of the user's own (no preset): the highest-order RH∞ design
+that stabilises the nominal plant (:func:`high_order_design`) reduced by all
+five methods to orders 2–5 (:data:`OWN_REDUCTIONS`; a method whose
+assumptions fail at some order is listed with its reason).
+
+For the paper's vehicle (``preset = "vu-nguyen-2021"``): the paper's printed
+controllers (``paper:R15`` and the rows of Tables 2–4) and our reductions of
+``paper:R15`` with the paper's methods and orders, the comparison with
+Tables 2–4 and the deployment studies of section 4.3.
+
+Each controller is checked on the derived load cases (from the parameter
+file), over the file's load box (:func:`derive.loadbox.load_box_of`) and on
+every reference transfer function the file gives (closed-loop poles of the
+full interconnection); the checks (load box, recoverable tilt, physical
+limit) are those of ``flywheel-bike validate``
+(:func:`validate.cli.validate_cmd.validate_controller`).  For the user's own
+vehicle the nonlinear recoverable tilt (the costly check: batches of
+nonlinear simulations per load case) is computed for the RH∞ and
+fixed-structure designs that are strictly stable on every load case and over
+the load box, not for the reductions (``flywheel-bike validate`` gives it for
+any controller).
 """
 
 from __future__ import annotations
@@ -26,11 +43,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from validate.cli.derive_cmd import derive_report
+from derive.casadi_model import disturbed_dynamics_function
 from derive.controllers import paper_controller
 from derive.lti import hinf_norm
 from derive.io import progress as _stderr
+from derive.errors import FlywheelBikeError
 from derive.linearize import linear_plant
-from derive.paper import PRINTED_PLANTS
+from derive.loadbox import load_box_of
 from reduce import reduce as reduce_controller
 from reduce.paper_tables import compare_with_paper as compare_tables
 from synth.analysis import parity_interlacing, performance_limits
@@ -39,12 +58,18 @@ from synth.fixed import fixed_structure_search, plant_optima
 from synth.weights import default_weights, weighted_objective
 
 from validate.closed_loop import analyze_closed_loop
+from validate.recoverable import physical_limit
 from validate.cli.validate_cmd import validate_controller
 from validate.deploy import deployment_study, discretize, sampled_closed_loop
 from validate.engine import default_workers, executor
 
 __all__ = ["ControllerUnderTest", "ControllerVerdict", "RunReport", "run_pipeline", "PAPER_SET",
-           "REDUCTION_SET"]
+           "REDUCTION_SET", "OWN_REDUCTIONS", "PAPER_PRESET", "high_order_design"]
+
+#: The preset of the paper's vehicle (``preset = "vu-nguyen-2021"`` in ``[parameters]``).
+PAPER_PRESET = "vu-nguyen-2021"
+#: (method, order) of the reductions of the pipeline's own high-order design: all five methods, orders 2-5.
+OWN_REDUCTIONS = tuple((m, n) for m in ("balancmr", "bstmr", "zhou", "ncfmr", "zilouchian") for n in (2, 3, 4, 5))
 
 #: The paper's printed controllers that the report assesses (eqs. (41)-(42), Tables 2-4).
 PAPER_SET = ("R15", "balancmr4", "bstmr4", "balancmr5", "bstmr5", "zhou2", "ncfmr2", "zilouchian2")
@@ -76,7 +101,7 @@ class ControllerVerdict:
 
     controller: ControllerUnderTest
     validation: object      # ValidationReport
-    printed_cases: tuple    # ClosedLoopAnalysis per printed plant, eqs. (36)-(40)
+    printed_cases: tuple    # ClosedLoopAnalysis per reference plant of the file (eqs. (36)-(40) for the paper)
     gammas: tuple           # (case, weighted mixed-sensitivity gamma) per derived case
     n_real_rhp_poles: int
     seconds: float
@@ -102,6 +127,16 @@ class ControllerVerdict:
         return all(c.stable for c in self.printed_cases)
 
     @property
+    def robust(self):
+        """Strictly stable on every load case and over the whole load box."""
+        return bool(self.stable_all and self.box.robustly_stable)
+
+    @property
+    def worst_disk_margin(self):
+        """The smallest disk margin over the load cases (0 when some loop is not stable)."""
+        return min((c.disk_margin if c.stable else 0.0) for c in self.cases)
+
+    @property
     def worst_max_real_pole(self):
         return max(c.max_real_pole for c in self.cases)
 
@@ -113,6 +148,9 @@ class ControllerVerdict:
         return next(c for c in self.cases if c.case == name)
 
     def min_recovery_fraction(self):
+        """Smallest recoverable fraction over the load cases (nan when not computed)."""
+        if any(r is None for r in self.recovery):
+            return float("nan")
         return min(r.fraction for r in self.recovery)
 
 
@@ -134,15 +172,31 @@ class RunReport:
     verdicts: tuple          # ControllerVerdict
     physical_limits: tuple   # (case, limit_deg)
     deployment: tuple        # (controller key, validate.deploy.DeploymentStudy) at Ts = 10 ms
-    zhou2_sampled: object    # validate.deploy.SampledLoopCheck of paper:zhou2 at 10 ms (section 4.3)
+    zhou2_sampled: object    # validate.deploy.SampledLoopCheck of paper:zhou2 at 10 ms (section 4.3), paper only
     timings: tuple           # (stage, seconds)
     front: object = None     # validate.report.front.FrontSection: the sampled loop's Pareto front
+    preset: str = None       # the file's preset (PAPER_PRESET for the paper's vehicle)
+    load_box: object = None  # derive.loadbox.LoadBox the controllers were checked on
+    high_order: str = None   # key of the controller that the reductions start from
+    reduction_failures: tuple = ()   # (key, reason) of reductions whose method's assumptions fail
+    parameter_set: object = None     # the ParameterSet of the run
+
+    @property
+    def is_paper(self):
+        return self.preset == PAPER_PRESET
 
     def verdict(self, key):
         return next(v for v in self.verdicts if v.controller.key == key)
 
     def fixed_targets(self, order=2):
-        """Issue 6's targets for the fixed-structure controller of ``order``: (target, bar, measured, met)."""
+        """Targets of the fixed-structure controller of ``order``: (target, bar, measured, met).
+
+        The bars: strictly stable on every case and the load box; worst-case γ
+        within 5 % of the largest per-plant full-order optimum (the lower bound
+        of any single controller); recoverable tilt >= 95 % of the physical
+        limit; ||KS||∞ within twice the minimal effort 1/|G_s(p)| (Glover's
+        bound, :func:`synth.analysis.performance_limits`).
+        """
         v = self.verdict(f"fixed:{order}")
         fx = next(r for r in self.fixed if r.order == order)
         bound = max(o.gamma for o in self.plant_optima)
@@ -150,7 +204,7 @@ class RunReport:
         ks = v.case("nominal").KS_inf
         frac = v.min_recovery_fraction()
         return (
-            ("strictly stable on all five plants and the load box", "all stable",
+            (f"strictly stable on all {len(v.cases)} load cases and the load box", "all stable",
              f"plants max Re {v.worst_max_real_pole:+.3g}; box stable fraction {v.box.stable_fraction:.3f}, "
              f"worst {v.box.worst_max_real_pole:+.3g}", v.stable_all and v.box.robustly_stable),
             ("worst-case gamma <= 1.05 x max per-plant optimum", f"<= {1.05 * bound:.4g} (1.05 x {bound:.4g})",
@@ -168,20 +222,36 @@ def _count_real_rhp(ss):
     return int(np.sum((poles.real > tol) & (np.abs(poles.imag) <= tol)))
 
 
-def assess(controller, parameter_set, weights, progress=None):
+def reference_plants(parameter_set):
+    """``[(case, ss), ...]``: the reference transfer functions of the file as state space."""
+    return [(c.name, c.reference.ss) for c in parameter_set.cases if getattr(c, "reference", None) is not None]
+
+
+def high_order_design(synthesis):
+    """The pipeline's own high-order controller: the RH∞ design of the largest order that stabilises
+    the nominal plant (LMI before Riccati before Youla on a tie); None when none does."""
+    rank = {"lmi": 0, "riccati": 1, "youla": 2}
+    ok = [r for r in synthesis if r.closed_loop_stable]
+    return min(ok, key=lambda r: (-r.order, rank.get(r.method, 9))) if ok else None
+
+
+def assess(controller, parameter_set, weights, progress=None, recovery="all", limits=None):
     """``verdict = assess(controller, parameter_set, weights)``: the checks of one controller.
 
     Runs :func:`validate.cli.validate_cmd.validate_controller` (what ``flywheel-bike
-    validate`` reports) and adds the printed plants and the weighted
-    mixed-sensitivity level γ on every derived load case.
+    validate`` reports) and adds the reference plants of the file and the
+    weighted mixed-sensitivity level γ on every derived load case.
+    ``recovery="robust"`` computes the nonlinear recoverable tilt only when
+    the controller is strictly stable on every load case and over the load box;
+    ``limits`` are the physical limits per case when already computed.
     """
     t0 = time.perf_counter()
     K = controller.ss
     validation = validate_controller(K, parameter_set, name=controller.key, source=controller.note,
-                                     report_progress=progress)
+                                     report_progress=progress, recovery=recovery, limits=limits)
     gammas = tuple((c.name, hinf_norm(weighted_objective(linear_plant(c.parameters, c.name).ss, K, weights))[0])
                    for c in parameter_set.cases)
-    printed = tuple(analyze_closed_loop(p.ss, K, p.case) for p in PRINTED_PLANTS)
+    printed = tuple(analyze_closed_loop(G, K, name) for name, G in reference_plants(parameter_set))
     return ControllerVerdict(controller, validation, printed, gammas, _count_real_rhp(K),
                              time.perf_counter() - t0)
 
@@ -215,6 +285,9 @@ def run_pipeline(parameter_set, progress=_stderr, fixed_orders=FIXED_ORDERS, wor
         say(f"[run] {name} ...")
 
     stage("derive")
+    # The nonlinear model's CasADi function (derived once, or loaded from the cache): the worker
+    # processes forked below inherit it instead of each deriving it again.
+    disturbed_dynamics_function()
     derived = derive_report(parameter_set)
     nominal_plant = linear_plant(parameter_set.nominal, "nominal").ss
     parity = parity_interlacing(nominal_plant)
@@ -226,56 +299,100 @@ def run_pipeline(parameter_set, progress=_stderr, fixed_orders=FIXED_ORDERS, wor
     synthesis = tuple(synthesize(m, nominal_plant, weights, plant_name="nominal")
                       for m in ("youla", "lmi", "riccati"))
 
-    stage("reduce paper:R15 (Tables 2-4)")
-    r15 = paper_controller("R15").ss
-    reductions, reduced = [], []
-    for method, order in REDUCTION_SET:
-        ss, rec = reduce_controller(r15, order, method=method)
-        reductions.append((f"{method}{order}", rec))
-        reduced.append(ControllerUnderTest(f"reduced:{method}{order}", "reduced", ss.nstates, ss,
-                                           f"our {method} of paper:R15 to order {order}"))
-    tables = compare_tables()
+    paper = parameter_set.preset == PAPER_PRESET
+    box = load_box_of(parameter_set)
+    reductions, reduced, failures = [], [], []
+    if paper:
+        stage("reduce paper:R15 (Tables 2-4)")
+        r15 = paper_controller("R15").ss
+        for method, order in REDUCTION_SET:
+            ss, rec = reduce_controller(r15, order, method=method)
+            reductions.append((f"{method}{order}", rec))
+            reduced.append(ControllerUnderTest(f"reduced:{method}{order}", "reduced", ss.nstates, ss,
+                                               f"our {method} of paper:R15 to order {order}"))
+        tables = compare_tables()
+        high = "paper:R15"
+    else:
+        tables = ()
+        big = high_order_design(synthesis)
+        high = f"synth:{big.method}" if big is not None else None
+        stage(f"reduce {high or 'nothing (no RH-inf design stabilises the nominal plant)'} "
+              f"(5 methods, orders 2-5)")
+        for method, order in (OWN_REDUCTIONS if big is not None else ()):
+            key = f"{method}{order}"
+            if order >= big.order:
+                failures.append((f"reduced:{key}", f"order {order} >= the order {big.order} of {high}"))
+                continue
+            try:
+                ss, rec = reduce_controller(big.controller, order, method=method)
+            except FlywheelBikeError as exc:
+                failures.append((f"reduced:{key}", str(exc)))
+                continue
+            reductions.append((key, rec))
+            reduced.append(ControllerUnderTest(f"reduced:{key}", "reduced", ss.nstates, ss,
+                                               f"{method} of {high} to order {order}"))
     optima = plant_optima(parameter_set, weights)
 
-    controllers = [ControllerUnderTest(f"paper:{n}", "paper", paper_controller(n).order, paper_controller(n).ss,
-                                       "as printed") for n in PAPER_SET]
+    controllers = []
+    if paper:
+        controllers += [ControllerUnderTest(f"paper:{n}", "paper", paper_controller(n).order,
+                                            paper_controller(n).ss, "as printed") for n in PAPER_SET]
     controllers += reduced
     controllers += [ControllerUnderTest(f"synth:{r.method}", "synthesis", r.order, r.controller,
                                         f"RH-inf {r.method} on the nominal plant") for r in synthesis]
+    recovery = "all" if paper else "robust"
+    n_refs = len(reference_plants(parameter_set))
 
     stage(f"fixed-structure search (orders {', '.join(map(str, fixed_orders))}), validation of every controller "
-          f"on {len(parameter_set.cases)} load cases and {len(PRINTED_PLANTS)} printed plants, deployment at "
-          f"Ts = 10 ms ({engine})")
+          f"on {len(parameter_set.cases)} load cases"
+          + (f" and {n_refs} reference plants" if n_refs else "")
+          + (f", deployment at Ts = 10 ms" if paper else "")
+          + f" ({engine})")
     with executor(workers, scheduler) as pool:
-        fixed_jobs = [pool.submit(fixed_structure_search, parameter_set, order=n, weights=weights, seed=0)
-                      for n in fixed_orders]
-        jobs = [(k, pool.submit(assess, k, parameter_set, weights)) for k in controllers]
-        ncfmr_job = pool.submit(deployment_study, "paper:ncfmr2", prewarp=150.0, params=parameter_set)
+        # the physical limit of each case once (not once per worker process), then the longest
+        # searches (highest order) first, so that they do not finish last
+        limit_jobs = [(c.name, pool.submit(physical_limit, c.parameters)) for c in parameter_set.cases]
+        fixed_jobs = {n: pool.submit(fixed_structure_search, parameter_set, order=n, weights=weights, seed=0)
+                      for n in sorted(fixed_orders, reverse=True)}
+        phys_limits = {name: job.result() for name, job in limit_jobs}
+        jobs = [(k, pool.submit(assess, k, parameter_set, weights, limits=phys_limits,
+                                recovery="none" if (k.origin == "reduced" and not paper) else recovery))
+                for k in controllers]
+        ncfmr_job = (pool.submit(deployment_study, "paper:ncfmr2", prewarp=150.0, params=parameter_set)
+                     if paper else None)
         from validate.report.front import front_section
         front_job = pool.submit(front_section, parameter_set,
                                 tuple((k.key, k.ss) for k in controllers if k.origin in ("paper", "reduced")))
-        fixed = tuple(f.result() for f in fixed_jobs)
+        fixed_done, fixed_assess = {}, {}
+        for n, job in fixed_jobs.items():
+            r = fixed_done[n] = job.result()
+            k = ControllerUnderTest(f"fixed:{r.order}", "fixed", r.order, r.controller,
+                                    f"fixed-structure order {r.order} ({r.approach})")
+            fixed_assess[n] = (k, pool.submit(assess, k, parameter_set, weights, recovery=recovery, limits=phys_limits))
+        fixed = tuple(fixed_done[n] for n in fixed_orders)
         say("[run]   fixed-structure search done")
-        fixed_controllers = [ControllerUnderTest(f"fixed:{r.order}", "fixed", r.order, r.controller,
-                                                 f"fixed-structure order {r.order} ({r.approach})") for r in fixed]
-        jobs += [(k, pool.submit(assess, k, parameter_set, weights)) for k in fixed_controllers]
+        fixed_controllers = [fixed_assess[n][0] for n in fixed_orders]
+        jobs += [fixed_assess[n] for n in fixed_orders]
         fixed2_job = next((pool.submit(deployment_study, k.ss, prewarp=None, params=parameter_set)
-                           for k in fixed_controllers if k.key == "fixed:2"), None)
+                           for k in fixed_controllers if k.key == "fixed:2"), None) if paper else None
         verdicts = []
         for k, job in jobs:
             verdicts.append(job.result())
             say(f"[run]   validated {k.key}")
         deployment = ([("fixed:2", fixed2_job.result())] if fixed2_job is not None else [])
-        deployment.append(("paper:ncfmr2", ncfmr_job.result()))
+        if ncfmr_job is not None:
+            deployment.append(("paper:ncfmr2", ncfmr_job.result()))
         front = front_job.result()
     from dataclasses import replace as _replace
     from validate.report.front import front_markers
     front = _replace(front, others=front.others + front_markers(
         parameter_set, tuple((k.key, k.ss) for k in fixed_controllers), front.requirements))
-    limits_deg = tuple((r.case, r.limit.limit_deg) for r in verdicts[0].recovery)
-    zhou2_sampled = sampled_closed_loop(discretize("paper:zhou2", 0.01, "tustin"), parameter_set)
+    limits_deg = tuple((c.name, phys_limits[c.name].limit_deg) for c in parameter_set.cases)
+    zhou2_sampled = (sampled_closed_loop(discretize("paper:zhou2", 0.01, "tustin"), parameter_set)
+                     if paper else None)
     timings.append(("end", time.perf_counter()))
     spans = tuple((timings[i][0], timings[i + 1][1] - timings[i][1]) for i in range(len(timings) - 1))
     return RunReport(parameter_set.source, tuple((c.name, c.parameters) for c in parameter_set.cases), derived,
                      parity, limits, weights, synthesis, fixed, optima, tuple(reductions), tables,
-                     tuple(verdicts), limits_deg, tuple(deployment), zhou2_sampled, spans, front)
+                     tuple(verdicts), limits_deg, tuple(deployment), zhou2_sampled, spans, front,
+                     parameter_set.preset, box, high, tuple(failures), parameter_set)

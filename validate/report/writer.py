@@ -5,8 +5,17 @@ temporary directory beside ``out_dir`` and moves it into place only when it
 is complete (:func:`derive.io.atomic_replace_dir`), so an interrupted run
 leaves the previous results, never half-written ones.
 
-``results.json`` holds numbers only (no timings), so two runs on the same
-machine give the same file.
+``results.json`` holds numbers only (no timings) and file names without
+directories, so two runs on the same machine give the same file and the
+file can be moved; its layout is versioned by ``schema``
+(:data:`RESULTS_SCHEMA`, README "results.json").  The paper's comparisons
+(claims ledger, Tables 2-4, section 4.3) appear only for the paper's vehicle,
+under ``results.json["paper"]`` and in report.md's paper sections.
+
+The recommended controller (:func:`validate.report.recommend.recommend`)
+opens report.md, is stored in ``results.json["recommended"]`` and in
+``controller/recommended.json``, and its C files are written to
+``controller/`` as ``flywheel-bike export`` writes them.
 """
 
 from __future__ import annotations
@@ -18,19 +27,35 @@ from pathlib import Path
 
 import numpy as np
 
-from derive.controllers import controller_to_dict
+from derive.controllers import controller_to_dict, load_controller, save_controller
 from derive.io import atomic_replace_dir, atomic_write_text, dumps_json
 from derive.linearize import linear_plant
-from derive.paper import PRINTED_PLANTS
 
 from validate.report import figures
+from validate.report.recommend import recommend
 from validate.parallel import default_workers, executor
 
-__all__ = ["results_dict", "summary_rows", "render_markdown", "write_run_outputs", "SUMMARY_HEADER"]
+__all__ = ["results_dict", "summary_rows", "summary_header", "render_markdown", "write_run_outputs",
+           "SUMMARY_HEADER", "RESULTS_SCHEMA"]
+
+#: Version of the layout of results.json (README, "results.json").
+RESULTS_SCHEMA = "flywheel-bike.results/2"
 
 SUMMARY_HEADER = ("controller", "order", "real RHP poles", "stable on all loads (max Re)",
-                  "stable on printed plants", "worst-case gamma", "KS_inf nominal (V/rad)",
+                  "stable on reference plants", "worst-case gamma", "KS_inf nominal (V/rad)",
                   "GM range nominal", "PM nominal (deg)", "min recoverable fraction", "load box stable")
+_REFERENCE_COLUMN = 4
+
+
+def _has_references(report):
+    return any(v.printed_cases for v in report.verdicts)
+
+
+def summary_header(report):
+    """The columns of :func:`summary_rows` (the reference-plant column only when the file has references)."""
+    if _has_references(report):
+        return SUMMARY_HEADER
+    return SUMMARY_HEADER[:_REFERENCE_COLUMN] + SUMMARY_HEADER[_REFERENCE_COLUMN + 1:]
 
 
 def _num(x, spec=".3g"):
@@ -47,8 +72,9 @@ def _num(x, spec=".3g"):
 
 
 def summary_rows(report):
-    """One row per controller (see :data:`SUMMARY_HEADER`)."""
+    """One row per controller (columns: :func:`summary_header`)."""
     rows = []
+    refs = _has_references(report)
     for v in report.verdicts:
         nom = v.case("nominal")
         stable = "yes" if v.stable_all else ("marginal" if all(c.stable or c.marginal for c in v.cases) else "no")
@@ -59,6 +85,8 @@ def summary_rows(report):
                      f"{_num(nom.gain_margin_low)}..{_num(nom.gain_margin_high)}" if nom.stable else "-",
                      _num(nom.phase_margin_deg), _num(v.min_recovery_fraction()),
                      _num(v.box.stable_fraction)))
+        if not refs:
+            rows[-1] = rows[-1][:_REFERENCE_COLUMN] + rows[-1][_REFERENCE_COLUMN + 1:]
     return rows
 
 
@@ -68,18 +96,25 @@ def _table(header, rows):
     return "\n".join(out)
 
 
-def results_dict(report, claims):
-    """The content of ``results.json`` (deterministic: no timings)."""
+def _file_name(path):
+    return Path(str(path)).name if path else path
+
+
+def results_dict(report, claims, recommendation=None):
+    """The content of ``results.json`` (deterministic: no timings, file names without directories)."""
+    if recommendation is None:
+        recommendation = recommend(report)
     verdicts = {}
     for v in report.verdicts:
         d = v.validation.as_dict()
+        d["parameters"] = _file_name(d.get("parameters"))
         d.update({
             "origin": v.controller.origin, "note": v.controller.note, "order": v.controller.order,
             "real_rhp_poles": v.n_real_rhp_poles, "stable_all": v.stable_all,
-            "stable_all_printed": v.stable_all_printed, "worst_max_real_pole": v.worst_max_real_pole,
+            "stable_all_reference": v.stable_all_printed, "worst_max_real_pole": v.worst_max_real_pole,
             "gammas": dict(v.gammas), "worst_gamma": v.worst_gamma,
             "min_recoverable_fraction": v.min_recovery_fraction(),
-            "printed_plants": {c.case: c.as_dict() for c in v.printed_cases},
+            "reference_plants": {c.case: c.as_dict() for c in v.printed_cases},
             "controller": controller_to_dict(v.controller.ss, name=v.controller.key),
         })
         verdicts[v.controller.key] = d
@@ -90,9 +125,16 @@ def results_dict(report, claims):
                       "plant_gammas": dict(r.plant_gammas), "certified": r.certified,
                       "load_box_stable": r.load_box_stable, "ks_norm_nominal": r.ks_norm_nominal,
                       "minimal_effort_bound": r.minimal_effort_bound})
-    return {
-        "parameters": report.parameters_source,
-        "derive": report.derive,
+    derive = dict(report.derive)
+    errata = derive.pop("printed_eq13_errata", None)
+    derive["parameters"] = _file_name(derive.get("parameters"))
+    out = {
+        "schema": RESULTS_SCHEMA,
+        "parameters": _file_name(report.parameters_source),
+        "preset": report.preset,
+        "recommended": recommendation.as_dict(),
+        "load_box": report.load_box.as_dict() if report.load_box is not None else None,
+        "derive": derive,
         "parity_interlacing": {"every_stabilizing_controller_unstable":
                                report.parity.every_stabilizing_controller_unstable,
                                "controller_parity": report.parity.controller_parity},
@@ -109,19 +151,27 @@ def results_dict(report, claims):
         "fixed_targets_order2": ([{"target": t, "bar": b, "measured": m, "met": ok}
                                   for t, b, m, ok in report.fixed_targets(2)]
                                  if any(r.order == 2 for r in report.fixed) else []),
+        "high_order_controller": report.high_order,
         "reductions": {k: r.as_dict() for k, r in report.reductions},
-        "paper_tables": [r.as_dict() for r in report.paper_tables],
+        "reduction_failures": dict(report.reduction_failures),
         "physical_limits_deg": dict(report.physical_limits),
-        "deployment_10ms": {key: {"cases": {c.name: {"discrete_spectral_radius": c.spectral_radius,
-                                                      "discrete_stable": c.discrete_stable}
-                                            for c in st.sampling.cases},
-                                  "prewarp": st.sampling.prewarp,
-                                  "float32_problems": list(st.float32.problems)}
-                            for key, st in report.deployment},
         "controllers": verdicts,
-        "claims": [c.as_dict() for c in claims],
         "pareto_front": _front_json(report),
     }
+    if report.is_paper:
+        out["paper"] = {
+            "reference": "D. T. Vu and T. H. Nguyen, Math. Probl. Eng. 2021, 6693807",
+            "claims": [c.as_dict() for c in claims],
+            "tables": [r.as_dict() for r in report.paper_tables],
+            "printed_eq13_errata": errata,
+            "deployment_10ms": {key: {"cases": {c.name: {"discrete_spectral_radius": c.spectral_radius,
+                                                          "discrete_stable": c.discrete_stable}
+                                                for c in st.sampling.cases},
+                                      "prewarp": st.sampling.prewarp,
+                                      "float32_problems": list(st.float32.problems)}
+                                for key, st in report.deployment},
+        }
+    return out
 
 
 def _front_json(report):
@@ -133,10 +183,12 @@ def _front_json(report):
     return data
 
 
-def _figures(report, fig_dir, workers=None):
+def _figures(report, fig_dir, workers=None, recommendation=None):
     """Write the report's figures (in worker processes); return [(file name, caption)]."""
     derived = {name: linear_plant(params, name).ss for name, params in report.case_parameters}
-    printed = {p.case: p.ss for p in PRINTED_PLANTS}
+    ps = report.parameter_set
+    printed = ({c.name: c.reference.ss for c in ps.cases if getattr(c, "reference", None) is not None}
+               if ps is not None else {})
     nominal = dict(report.case_parameters)["nominal"]
 
     def ss(key):
@@ -145,36 +197,59 @@ def _figures(report, fig_dir, workers=None):
     def loads(key):
         return [(name, ss(key), params) for name, params in report.case_parameters]
 
-    specs = [
-        ("fig08_09_R15_loads.png", "Figs. 8-9: R(s) of eqs. (41)-(42), initial tilt 2 deg, every load case.",
-         loads("paper:R15"), 20.0),
-        ("fig11_order4.png", "Fig. 11: the 4th-order controllers of Table 2 (nominal plant).",
-         [(k, ss(f"paper:{k}"), nominal) for k in ("balancmr4", "bstmr4")], 20.0),
-        ("fig13_order5.png", "Fig. 13: the 5th-order controllers of Table 3 (nominal plant).",
-         [(k, ss(f"paper:{k}"), nominal) for k in ("balancmr5", "bstmr5")] + [("R15", ss("paper:R15"), nominal)], 20.0),
-        ("fig15_zilouchian2.png", "Fig. 15: Zilouchian's 2nd-order controller (nominal plant).",
-         [("zilouchian2", ss("paper:zilouchian2"), nominal)], 60.0),
-        ("fig16_zhou2_ncfmr2.png", "Fig. 16: Zhou's and ncfmr's 2nd-order controllers (nominal plant), "
-         "over 300 s: Zhou's closed-loop pole at +0.0098 1/s shows only after the paper's 10 s.",
-         [(k, ss(f"paper:{k}"), nominal) for k in ("zhou2", "ncfmr2")], 300.0),
-        ("fig17_zhou2_loads.png", "Fig. 17: Zhou's 2nd-order controller on every load case, 300 s.",
-         loads("paper:zhou2"), 300.0),
-    ]
+    if report.is_paper:
+        specs = [
+            ("fig08_09_R15_loads.png", "Figs. 8-9: R(s) of eqs. (41)-(42), initial tilt 2 deg, every load case.",
+             loads("paper:R15"), 20.0),
+            ("fig11_order4.png", "Fig. 11: the 4th-order controllers of Table 2 (nominal plant).",
+             [(k, ss(f"paper:{k}"), nominal) for k in ("balancmr4", "bstmr4")], 20.0),
+            ("fig13_order5.png", "Fig. 13: the 5th-order controllers of Table 3 (nominal plant).",
+             [(k, ss(f"paper:{k}"), nominal) for k in ("balancmr5", "bstmr5")] + [("R15", ss("paper:R15"), nominal)],
+             20.0),
+            ("fig15_zilouchian2.png", "Fig. 15: Zilouchian's 2nd-order controller (nominal plant).",
+             [("zilouchian2", ss("paper:zilouchian2"), nominal)], 60.0),
+            ("fig16_zhou2_ncfmr2.png", "Fig. 16: Zhou's and ncfmr's 2nd-order controllers (nominal plant), "
+             "over 300 s: Zhou's closed-loop pole at "
+             f"{report.verdict('paper:zhou2').case('nominal').max_real_pole:+.2g} 1/s shows only after the "
+             "paper's 10 s.",
+             [(k, ss(f"paper:{k}"), nominal) for k in ("zhou2", "ncfmr2")], 300.0),
+            ("fig17_zhou2_loads.png", "Fig. 17: Zhou's 2nd-order controller on every load case, 300 s.",
+             loads("paper:zhou2"), 300.0),
+        ]
+        bode = ("fig05_plants.png", "Fig. 5: Bode diagrams of the five plants, derived and printed.", None, "printed")
+        hsv = ("hsv_reductions.png", "Singular values of each reduction of R(s) (method-specific).", None)
+    else:
+        specs = []
+        if recommendation is not None and recommendation.name is not None:
+            specs.append(("fig_recommended_loads.png", f"The recommended controller {recommendation.name} on every "
+                          f"load case, initial tilt 2 deg.", loads(recommendation.name), 20.0))
+        synth_keys = [v.controller.key for v in report.verdicts if v.controller.origin == "synthesis"]
+        if synth_keys:
+            specs.append(("fig_synthesis_nominal.png", "The RH-inf designs on the nominal vehicle, initial tilt 2 deg.",
+                          [(k, ss(k), nominal) for k in synth_keys], 20.0))
+        bode = ("fig_plants.png", "Bode diagrams of the plants of every load case, derived (solid)"
+                + (" and the reference transfer functions of the parameter file (dashed)." if printed else "."),
+                "Plants of every load case, derived (solid)" + (", reference (dashed)" if printed else ""),
+                "reference")
+        hsv = ("hsv_reductions.png", f"Singular values of each reduction of {report.high_order} (method-specific).",
+               f"Singular values of the reductions of {report.high_order}")
     fixed_keys = [v.controller.key for v in report.verdicts if v.controller.origin == "fixed"]
     if fixed_keys:
         key = fixed_keys[min(1, len(fixed_keys) - 1)]
         specs.append(("fig_fixed_loads.png", f"Our fixed-structure {key} controller on every load case.",
                       loads(key), 20.0))
-    out = [("fig05_plants.png", "Fig. 5: Bode diagrams of the five plants, derived and printed.")]
+    out = [(bode[0], bode[1])]
     with executor(default_workers() if workers is None else workers) as pool:
-        jobs = [pool.submit(figures.plants_bode_figure, fig_dir / out[0][0], derived, printed)]
+        jobs = [pool.submit(figures.plants_bode_figure, fig_dir / bode[0], derived, printed, title=bode[2],
+                            reference_label=bode[3])]
         for name, caption, curves, horizon in specs:
             jobs.append(pool.submit(figures.tilt_response_figure, fig_dir / name, caption, curves,
                                     t_final=horizon, U_max=nominal.U_max))
             out.append((name, caption))
         sv = {k: r.singular_values for k, r in report.reductions}
-        jobs.append(pool.submit(figures.singular_values_figure, fig_dir / "hsv_reductions.png", sv))
-        out.append(("hsv_reductions.png", "Singular values of each reduction of R(s) (method-specific)."))
+        if sv:
+            jobs.append(pool.submit(figures.singular_values_figure, fig_dir / hsv[0], sv, title=hsv[2]))
+            out.append((hsv[0], hsv[1]))
         if getattr(report, "front", None) is not None:
             from validate.report.front import front_figure
             jobs.append(pool.submit(front_figure, fig_dir / "pareto_front.png", report.front))
@@ -185,28 +260,76 @@ def _figures(report, fig_dir, workers=None):
     return out
 
 
-def render_markdown(report, claims, figure_list, timings=None):
+def _recommendation_section(report, rec):
+    L = ["## Recommended controller", ""]
+    if rec.name is None:
+        L += [f"**None.** Rule: {rec.rule}.", "", rec.why, ""]
+        return L
+    v = rec.verdict
+    L += [f"**{rec.name}** (order {v.controller.order}; {v.controller.note}).", "",
+          f"Why: {rec.why}.", "", f"Rule: {rec.rule}.", ""]
+    L += [_table(("case", "max Re pole", "disk margin", "disk gain range", "GM range", "PM (deg)", "KS_inf (V/rad)",
+                  f"sampled |z| max (Ts = {rec.ts:g} s)"),
+                 [(c.case, _num(c.max_real_pole), _num(c.disk_margin), f"{_num(c.disk_gain_margin[0])}.."
+                   f"{_num(c.disk_gain_margin[1])}", f"{_num(c.gain_margin_low)}..{_num(c.gain_margin_high)}",
+                   _num(c.phase_margin_deg), _num(c.KS_inf, ".4g"), _num(s.spectral_radius, ".6g"))
+                  for c, s in zip(v.cases, rec.sampled.cases)]), ""]
+    b = v.box
+    L += [f"Load box ({_box_text(report.load_box)}): worst max Re pole {_num(b.worst_max_real_pole, '.4g')} at "
+          f"load {b.worst_load_mass:.3g} kg, h_b = {b.worst_h_b:.4g} m; stable fraction {b.stable_fraction:.3f} of "
+          f"{b.samples} samples; robustly stable: {'yes' if b.robustly_stable else 'no'}.", ""]
+    params = _file_name(report.parameters_source)
+    cmd = (f"flywheel-bike export --controller controller/recommended.json --params {params} "
+           f"--ts {rec.ts:g}" + (f" --compute-delay {rec.compute_delay:g}" if rec.compute_delay else "")
+           + " --out controller")
+    L += ["The controller file is `controller/recommended.json`; its C99 code for the board is "
+          "`controller/flywheel_bike_controller.h` and `.c`. Run in this directory (with the parameter file "
+          "beside it), this command reproduces them:", "", "```", cmd, "```", ""]
+    return L
+
+
+def _box_text(box):
+    if box is None:
+        return "-"
+    where = "from [load_box]" if box.origin == "file" else "the smallest box holding every load case"
+    return (f"load {box.load_mass[0]:g}..{box.load_mass[1]:g} kg, h_b {box.h_b[0]:g}..{box.h_b[1]:g} m, "
+            f"{box.inertia_rule}; {where}")
+
+
+def render_markdown(report, claims, figure_list, timings=None, recommendation=None):
     """The text of ``report.md``."""
+    rec = recommend(report) if recommendation is None else recommendation
+    paper = report.is_paper
     L = ["# flywheel-bike report", "",
-         f"Parameters: `{report.parameters_source}`. Paper: Vu & Nguyen, Math. Probl. Eng. 2021, 6693807.", "",
-         "Sign convention U = K(s)(r - alpha). *Stable* means every pole of the full interconnection "
-         "(plant and controller states) has Re < 0; *marginal*: poles on the imaginary axis, none to the right. "
-         "Recoverable tilt: largest initial tilt from rest that the saturated (|U| <= U_max) nonlinear loop "
-         "brings back below 0.1 deg (rule in `validate/recoverable.py`), as a fraction of the physical "
-         "limit (any input with |U| <= U_max, optimal control).", "",
-         "## Controllers side by side", "", _table(SUMMARY_HEADER, summary_rows(report)), "",
-         "gamma is the weighted mixed-sensitivity level of `synth.weights.default_weights` on the derived load "
-         "cases (inf when unstable); the lower bound of any single controller is the largest per-plant optimum.",
-         ""]
-    L += ["## The paper's claims", "", _table(("#", "claim", "source", "verdict", "deciding numbers"),
-          [(c.number, c.claim, c.source, f"**{c.verdict}**", c.evidence) for c in claims]), ""]
-    L += ["## Plants: derived vs printed (eqs. (36)-(40))", ""]
-    rows = []
-    for c in report.derive["paper_comparison"]:
-        rows.append((c["case"], c["source"], " ".join(_num(v, ".4g") for v in [c["printed_num"][0]] + c["printed_den"][1:]),
-                     " ".join(_num(v, ".4g") for v in [c["derived_num"][0]] + c["derived_den"][1:]),
-                     f"{c['max_relative_error']:.2%}", "yes" if c["reproduces"] else "**no**"))
-    L += [_table(("case", "source", "printed b1 a2 a1 a0", "derived b1 a2 a1 a0", "max rel. error", "reproduces"), rows), ""]
+         f"Parameters: `{_file_name(report.parameters_source)}`."
+         + (" Paper: Vu & Nguyen, Math. Probl. Eng. 2021, 6693807." if paper else ""), ""]
+    L += _recommendation_section(report, rec)
+    L += ["Sign convention U = K(s)(r - alpha). *Stable* means every pole of the full interconnection "
+          "(plant and controller states) has Re < 0; *marginal*: poles on the imaginary axis, none to the right. "
+          "Recoverable tilt: largest initial tilt from rest that the saturated (|U| <= U_max) nonlinear loop "
+          "brings back below 0.1 deg (rule in `validate/recoverable.py`), as a fraction of the physical "
+          "limit (any input with |U| <= U_max, optimal control).", "",
+          f"Load box: {_box_text(report.load_box)}.", "",
+          "## Controllers side by side", "", _table(summary_header(report), summary_rows(report)), "",
+          "gamma is the weighted mixed-sensitivity level of `synth.weights.default_weights` on the derived load "
+          "cases (inf when unstable); the lower bound of any single controller is the largest per-plant optimum."
+          + ("" if paper else " A recoverable fraction '-' was not computed: the controller is not strictly "
+             "stable on every load case and over the load box (`flywheel-bike validate` computes it)."),
+          ""]
+    if paper:
+        L += ["## The paper's claims", "", _table(("#", "claim", "source", "verdict", "deciding numbers"),
+              [(c.number, c.claim, c.source, f"**{c.verdict}**", c.evidence) for c in claims]), ""]
+    comparison = report.derive.get("reference_comparison", [])
+    if comparison:
+        L += ["## Plants: derived vs the reference transfer functions of the parameter file", ""]
+        rows = []
+        for c in comparison:
+            names = " ".join(c["coefficients"])
+            rows.append((c["case"], c["source"], names, " ".join(_num(v, ".4g") for v in _coeffs(c, "reference")),
+                         " ".join(_num(v, ".4g") for v in _coeffs(c, "derived")),
+                         f"{c['max_relative_error']:.2%}", "yes" if c["reproduces"] else "**no**"))
+        L += [_table(("case", "source", "coefficients", "reference", "derived", "max rel. error", "reproduces"),
+                     rows), ""]
     L += ["## Limits of performance (every stabilising controller)", ""]
     L += [_table(("case", "S_inf >=", "T_inf >=", "KS_inf >= (V/rad)", "integral action possible"),
                  [(n, _num(l.sensitivity_peak_min), _num(l.complementary_peak_min), _num(l.effort_min, ".4g"),
@@ -225,21 +348,36 @@ def render_markdown(report, claims, figure_list, timings=None):
                        "yes" if r.certified else "no", "yes" if r.load_box_stable else "no",
                        _num(r.ks_norm_nominal, ".4g"), _num(r.minimal_effort_bound, ".4g")) for r in report.fixed]), ""]
         if any(r.order == 2 for r in report.fixed):
-            L += ["", "Targets of issue 6 for order 2 (lower bound of any single controller: the largest per-plant "
+            L += ["", "Targets for order 2 (lower bound of any single controller: the largest per-plant "
                   "full-order optimum, " + ", ".join(f"{o.name} {o.gamma:.4g}" for o in report.plant_optima) + "):", ""]
             L += [_table(("target", "bar", "measured", "met"),
                          [(t, b, m, "yes" if ok else "**no**") for t, b, m, ok in report.fixed_targets(2)]), ""]
-    L += ["## Reductions of R(s) against Tables 2-4", ""]
-    L += [_table(("row", "table", "our method", "distance to printed", "closest printed row", "rounding spread",
-                  "reproduced"),
-                 [(r.row, r.table, f"{r.method} {r.order}", _num(r.rel_distance), f"{r.closest_row} ({_num(r.closest_distance)})",
-                   _num(r.rounding_spread), "yes" if r.reproduced else "**no**") for r in report.paper_tables]), ""]
-    L += ["Distance: max relative difference of frequency responses on 400 points, 1e-2..1e3 rad/s.", ""]
+    if paper:
+        L += ["## Reductions of R(s) against Tables 2-4", ""]
+        L += [_table(("row", "table", "our method", "distance to printed", "closest printed row", "rounding spread",
+                      "reproduced"),
+                     [(r.row, r.table, f"{r.method} {r.order}", _num(r.rel_distance),
+                       f"{r.closest_row} ({_num(r.closest_distance)})",
+                       _num(r.rounding_spread), "yes" if r.reproduced else "**no**") for r in report.paper_tables]), ""]
+        L += ["Distance: max relative difference of frequency responses on 400 points, 1e-2..1e3 rad/s.", ""]
+    else:
+        L += [f"## Reductions of {report.high_order or 'the high-order design'} (five methods, orders 2-5)", ""]
+        if report.high_order is None:
+            L += ["No RH-inf design stabilises the nominal plant, so there is nothing to reduce.", ""]
+        else:
+            rows = [(f"reduced:{k}", r.method, r.order, _num(r.error_bound, ".4g"), r.bound_kind,
+                     len(r.unstable_poles_kept), len(r.unstable_poles_input)) for k, r in report.reductions]
+            L += [_table(("controller", "method", "order", "a-priori error bound", "bound on",
+                          "unstable poles kept", "of the input"), rows), ""]
+            if report.reduction_failures:
+                L += ["Not reduced (the method's assumptions fail):", ""]
+                L += [f"- `{k}`: {why}" for k, why in report.reduction_failures] + [""]
     L += ["## Recoverable tilt per load case (deg; physical limit in brackets)", ""]
     names = [n for n, _ in report.case_parameters]
     limits = dict(report.physical_limits)
     header = ("controller",) + tuple(f"{n} [{_num(limits.get(n), '.3g')}]" for n in names)
-    L += [_table(header, [(v.controller.key,) + tuple(_num(r.recoverable.tilt_deg) for r in v.recovery)
+    L += [_table(header, [(v.controller.key,) + tuple("-" if r is None else _num(r.recoverable.tilt_deg)
+                                                      for r in v.recovery)
                           for v in report.verdicts]), ""]
     if report.deployment:
         L += ["## Deployment at Ts = 10 ms (section 4.3): continuous and sampled side by side", ""]
@@ -256,15 +394,39 @@ def render_markdown(report, claims, figure_list, timings=None):
     return "\n".join(L) + "\n"
 
 
-def write_run_outputs(report, claims, out_dir, timings=None):
-    """Write ``results.json``, ``report.md`` and ``figures/`` atomically into ``out_dir``."""
+def _coeffs(c, which):
+    num, den = c[f"{which}_num"], c[f"{which}_den"]
+    num = [0.0] * (3 - len(num)) + [v / den[0] for v in num]
+    values = dict(zip(("b2", "b1", "b0", "a2", "a1", "a0"), num + [v / den[0] for v in den[1:]]))
+    return [values[n] for n in c["coefficients"]]
+
+
+def _write_controller(build, report, rec):
+    """controller/recommended.json and the C files, as ``flywheel-bike export`` writes them."""
+    if rec.name is None:
+        return
+    from validate.cli.export_cmd import export_controller
+
+    ctrl_dir = build / "controller"
+    ctrl_dir.mkdir(parents=True, exist_ok=True)
+    path = save_controller(ctrl_dir / "recommended.json", rec.verdict.controller.ss,
+                           metadata={"why": rec.why, "ts": rec.ts, "parameters": _file_name(report.parameters_source)},
+                           name=rec.name)
+    export_controller(load_controller(str(path)), ts=rec.ts, params=report.parameter_set, out=ctrl_dir,
+                      compute_delay=rec.compute_delay)
+
+
+def write_run_outputs(report, claims, out_dir, timings=None, recommendation=None):
+    """Write ``results.json``, ``report.md``, ``figures/`` and ``controller/`` atomically into ``out_dir``."""
     out_dir = Path(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
+    rec = recommend(report) if recommendation is None else recommendation
     build = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.build-", dir=out_dir.parent))
     try:
-        fig_list = _figures(report, build / "figures")
-        atomic_write_text(build / "results.json", dumps_json(results_dict(report, claims)) + "\n")
-        atomic_write_text(build / "report.md", render_markdown(report, claims, fig_list, timings))
+        fig_list = _figures(report, build / "figures", recommendation=rec)
+        _write_controller(build, report, rec)
+        atomic_write_text(build / "results.json", dumps_json(results_dict(report, claims, rec)) + "\n")
+        atomic_write_text(build / "report.md", render_markdown(report, claims, fig_list, timings, rec))
         atomic_replace_dir(build, out_dir)
     except BaseException:
         shutil.rmtree(build, ignore_errors=True)

@@ -1,0 +1,171 @@
+"""``flywheel-bike run`` on a user's own vehicle: designs for that vehicle, and a recommendation for its board.
+
+The vehicle (tests/data/small_vehicle.toml): 4 kg body, 1.6 kg flywheel, 12 V
+motor, gear ratio 2, two load cases, no preset and no reference plants.  The
+pipeline runs once per module (slow).
+"""
+
+import json
+from pathlib import Path
+
+import control as ct
+import numpy as np
+import pytest
+
+import validate.cli.run_cmd as run_cli
+from derive import linear_plant, load_parameters
+from derive.controllers import controller_from_dict
+from derive.loadbox import load_box_of
+from validate.cli import main
+from validate.report.claims import evaluate_claims
+from validate.report.pipeline import OWN_REDUCTIONS, run_pipeline
+from validate.report.recommend import recommend
+from validate.report.writer import RESULTS_SCHEMA, write_run_outputs
+
+pytestmark = pytest.mark.slow
+
+SMALL = Path(__file__).parent / "data" / "small_vehicle.toml"
+#: Words that would mean the report speaks of the paper's vehicle, controllers or claims.
+PAPER_WORDS = ("paper", "Paper", "eq. (", "Table", "R15", "printed", "Vu")
+
+
+@pytest.fixture(scope="module")
+def params():
+    return load_parameters(SMALL)
+
+
+@pytest.fixture(scope="module")
+def report(params):
+    return run_pipeline(params, progress=None)
+
+
+@pytest.fixture(scope="module")
+def out_dir(report, tmp_path_factory):
+    out = tmp_path_factory.mktemp("small") / "report"
+    write_run_outputs(report, evaluate_claims(report), out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def results(out_dir):
+    return json.loads((out_dir / "results.json").read_text())
+
+
+def _acl(G, K):
+    """Interconnection matrix of U = K(r - alpha), written out here (independent of validate.closed_loop)."""
+    A, B, C = (np.asarray(m, float) for m in (G.A, G.B, G.C))
+    Ak, Bk, Ck, Dk = (np.atleast_2d(np.asarray(m, float)) for m in (K.A, K.B, K.C, K.D))
+    return np.block([[A - B @ Dk @ C, B @ Ck], [-Bk @ C, Ak]])
+
+
+def test_report_and_stdout_do_not_speak_of_the_paper(out_dir, report, monkeypatch, tmp_path, capsys):
+    md = (out_dir / "report.md").read_text()
+    for word in PAPER_WORDS:
+        assert word not in md, word
+    monkeypatch.setattr(run_cli, "run_pipeline", lambda ps, progress=None: report)
+    assert main(["run", "--params", str(SMALL), "--out", str(tmp_path / "r")]) == 0
+    stdout = capsys.readouterr().out
+    for word in PAPER_WORDS:
+        assert word not in stdout, word
+    assert "recommended: " in stdout and "claim" not in stdout
+    assert main(["run", "--params", str(SMALL), "--out", str(tmp_path / "j"), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert "claims" not in doc and doc["recommended"] == report_recommended(report)
+
+
+def report_recommended(report):
+    return recommend(report).name
+
+
+def test_every_controller_was_designed_or_reduced_for_this_vehicle(report, results):
+    origins = {v.controller.origin for v in report.verdicts}
+    assert origins <= {"synthesis", "reduced", "fixed"}
+    assert not any(k.startswith("paper:") for k in results["controllers"])
+    high = report.high_order
+    assert high.startswith("synth:") and report.verdict(high).controller.order > 5
+    assert report.verdict(high).stable_all
+    reduced = {v.controller.key for v in report.verdicts if v.controller.origin == "reduced"}
+    for v in report.verdicts:
+        if v.controller.origin == "reduced":
+            assert v.controller.note.endswith(f"of {high} to order {v.controller.order}")
+    # all five methods at orders 2-5: each reduced, or listed with the reason its method's assumptions fail
+    expected = {f"reduced:{m}{n}" for m, n in OWN_REDUCTIONS}
+    assert reduced | set(dict(report.reduction_failures)) == expected
+    assert not reduced & set(dict(report.reduction_failures))
+    assert {k.split(":")[1].rstrip("2345") for k in reduced} >= {"balancmr", "zhou", "ncfmr", "zilouchian"}
+    assert {v.controller.order for v in report.verdicts if v.controller.origin == "reduced"} == {2, 3, 4, 5}
+
+
+def test_recommended_controller_is_strictly_stable_everywhere(params, results):
+    rec = results["recommended"]
+    assert rec["name"] and rec["why"]
+    K = controller_from_dict(rec["controller"], rec["name"]).ss
+    for case in params.cases:
+        assert np.max(np.linalg.eigvals(_acl(linear_plant(case.parameters).ss, K)).real) < 0, case.name
+    box = load_box_of(params)
+    assert results["load_box"]["load_mass_kg"] == list(box.load_mass)
+    worst = max(np.max(np.linalg.eigvals(_acl(linear_plant(box.parameters(params.nominal, m, h)).ss, K)).real)
+                for m, h in box.grid(21, 21))
+    assert worst < 0
+    assert rec["load_box"]["robustly_stable"] and rec["load_box"]["worst_max_real_pole"] < 0
+    # the sampled loop at the recommendation's Ts: ZOH plant, Tustin controller (control.c2d)
+    ts = rec["ts"]
+    Kd = ct.c2d(K, ts, "tustin")
+    for case in params.cases:
+        Gd = ct.c2d(linear_plant(case.parameters).ss, ts, "zoh")
+        radius = np.max(np.abs(np.linalg.eigvals(_acl(Gd, Kd))))
+        assert radius < 1, case.name
+        assert radius == pytest.approx(rec["sampled"][case.name]["spectral_radius"], rel=1e-6)
+
+
+def test_recommendation_follows_the_rule(report, results):
+    rec = results["recommended"]
+    cands = rec["candidates"]
+    eligible = [c for c in cands if c["eligible"]]
+    best = min(eligible, key=lambda c: (c["order"], -c["worst_disk_margin"], c["key"]))
+    assert best["key"] == rec["name"]
+    for c in eligible:
+        v = report.verdict(c["key"])
+        assert v.stable_all and v.box.robustly_stable
+        assert c["worst_disk_margin"] == pytest.approx(min(x.disk_margin for x in v.cases))
+
+
+def test_recommendation_without_a_passing_controller(report):
+    slow = recommend(report, {"ts": 0.5})       # far beyond the unstable pole (~8 rad/s): no sampled loop holds
+    assert slow.name is None and slow.ts == 0.5
+    assert "no controller passes the rule" in slow.why and "sampled loop unstable at Ts = 0.5 s" in slow.why
+
+
+def test_results_json_is_portable_and_versioned(results):
+    assert results["schema"] == RESULTS_SCHEMA
+    assert "paper" not in results and "claims" not in results and results["preset"] is None
+    assert results["parameters"] == "small_vehicle.toml"
+
+    def strings(x):
+        if isinstance(x, dict):
+            for k, v in x.items():
+                yield k
+                yield from strings(v)
+        elif isinstance(x, list):
+            for v in x:
+                yield from strings(v)
+        elif isinstance(x, str):
+            yield x
+
+    assert not [s for s in strings(results) if s.startswith("/") or str(SMALL.parent) in s]
+
+
+def test_c_files_are_what_export_writes(out_dir, tmp_path, capsys):
+    ctrl = out_dir / "controller"
+    assert sorted(p.name for p in ctrl.iterdir()) == ["flywheel_bike_controller.c", "flywheel_bike_controller.h",
+                                                       "recommended.json"]
+    md = (out_dir / "report.md").read_text()
+    assert md.startswith("# flywheel-bike report") and "## Recommended controller" in md.split("## Controllers")[0]
+    assert "flywheel-bike export --controller controller/recommended.json --params small_vehicle.toml" in md
+    assert main(["export", "--controller", str(ctrl / "recommended.json"), "--params", str(SMALL),
+                 "--ts", "0.01", "--out", str(tmp_path)]) == 0
+    capsys.readouterr()
+    for name in ("flywheel_bike_controller.c", "flywheel_bike_controller.h"):
+        ours = [ln for ln in (ctrl / name).read_text().splitlines() if "source:" not in ln]
+        theirs = [ln for ln in (tmp_path / name).read_text().splitlines() if "source:" not in ln]
+        assert ours == theirs, name
