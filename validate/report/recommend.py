@@ -18,8 +18,9 @@ re-apply from the report's numbers:
    disk margin over the load cases, then to the name.
 
 Ts and the computation delay come from ``requirements`` (any object or
-mapping with ``ts`` and ``delay``, in s) and default to the Arduino loop of
-``flywheel-bike export`` (10 ms, no delay).  ``requirements`` is the hook
+mapping with ``ts`` and ``delay``, in s); without it Ts is the ``ts`` of the
+parameter file's ``[requirements]`` table (10 ms, the Arduino loop of
+``flywheel-bike export``, by default) and the delay 0.  ``requirements`` is the hook
 for richer rules (e.g. a Pareto front of effort against robustness): a rule
 that reads more fields of it replaces step 3, steps 1-2 stay.
 
@@ -132,9 +133,13 @@ def recommend(report, requirements=None):
     -------
     Recommendation
     """
+    ps = report.parameter_set
+    if requirements is None:
+        # the file's [requirements] sampling time; its delay (in samples) belongs to the front's design
+        file_ts = getattr(getattr(ps, "requirements", None), "ts", None)
+        requirements = {"ts": file_ts} if file_ts is not None else None
     ts = _field(requirements, "ts", DEFAULT_TS)
     delay = _field(requirements, "delay", 0.0)
-    ps = report.parameter_set
     candidates, checks = [], {}
     for v in report.verdicts:
         if v.controller.origin not in OWN_ORIGINS:
