@@ -18,7 +18,8 @@ __all__ = ["register"]
 def register(subparsers):
     p = subparsers.add_parser(
         "derive", help="derive the equations of motion and the linear models of every load case",
-        description="Derive the Lagrange equations, linearise them, and compare with eqs. (36)-(40).")
+        description="Derive the Lagrange equations, linearise them, and compare each load case with the "
+                    "reference transfer function the parameter file gives for it.")
     p.add_argument("--params", metavar="FILE", help="parameter file (TOML); the paper's values by default")
     p.add_argument("--json", action="store_true", help="print only JSON on stdout")
     p.set_defaults(func=_run)
@@ -36,32 +37,49 @@ def _poly_str(coeffs, var="s"):
     return " ".join(terms).lstrip("+") if terms else "0"
 
 
+def _compared(num, den, names):
+    """The coefficients called ``names`` (b2 b1 b0 a2 a1 a0) of num/den with a monic denominator."""
+    num = [0.0] * (3 - len(num)) + [v / den[0] for v in num]
+    values = dict(zip(("b2", "b1", "b0", "a2", "a1", "a0"), num + [v / den[0] for v in den[1:]]))
+    return [values[n] for n in names]
+
+
 def _human(report, eom, lin):
     out = []
+    paper = "printed_eq13_errata" in report
     out.append("Equations of motion (Lagrange, q = (alpha, delta)), each = 0:")
-    for label, eq in zip(("alpha [eq. (7)]", "delta [eq. (10)]"), eom.lagrange_equations):
+    labels = ("alpha [eq. (7)]", "delta [eq. (10)]") if paper else ("alpha", "delta")
+    for label, eq in zip(labels, eom.lagrange_equations):
         out.append(f"  {label}: {sp.sstr(eq)}")
-    out.append("Linearisation at the upright equilibrium, x = [alpha, alpha_dot, delta_dot] [eqs. (12)-(13)]:")
+    out.append("Linearisation at the upright equilibrium, x = [alpha, alpha_dot, delta_dot]"
+               + (" [eqs. (12)-(13)]:" if paper else ":"))
     out.append(f"  A = {sp.sstr(lin.A)}")
     out.append(f"  B = {sp.sstr(lin.B)}")
-    out.append("  Printed eq. (13) differs from the derivation:")
-    for e in report["printed_eq13_errata"]:
-        out.append(f"    {e}")
+    if paper:
+        out.append("  Printed eq. (13) differs from the derivation:")
+        for e in report["printed_eq13_errata"]:
+            out.append(f"    {e}")
     out.append("")
     for name, c in report["cases"].items():
         poles = ", ".join(f"{re:.4g}" + (f"{im:+.4g}j" if im else "") for re, im in c["poles"])
         out.append(f"{name}: {c['description']}")
         out.append(f"  W(s) = ({_poly_str(c['num'])}) / ({_poly_str(c['den'])})")
         out.append(f"  poles: {poles}")
+    if not report["reference_comparison"]:
+        out.append("No load case of the parameter file carries a reference transfer function "
+                   "(reference = { num, den, source }); nothing to compare.")
+        return "\n".join(out)
     out.append("")
-    out.append("Against the paper (coefficients b1, a2, a1, a0 of b1 s/(s^3 + a2 s^2 + a1 s + a0)):")
-    out.append(f"  {'case':8s} {'source':18s} {'printed':>38s} {'derived':>42s} {'max rel err':>11s}  verdict")
-    for c in report["paper_comparison"]:
-        pr = [c["printed_num"][0]] + c["printed_den"][1:]
-        de = [c["derived_num"][0]] + c["derived_den"][1:]
+    out.append("Against the reference transfer functions of the parameter file (monic denominators; "
+               "compared coefficients in brackets):")
+    out.append(f"  {'case':8s} {'source':18s} {'reference':>38s} {'derived':>42s} {'max rel err':>11s}  verdict")
+    for c in report["reference_comparison"]:
+        pr = _compared(c["reference_num"], c["reference_den"], c["coefficients"])
+        de = _compared(c["derived_num"], c["derived_den"], c["coefficients"])
         verdict = "reproduces" if c["reproduces"] else "DOES NOT reproduce"
         out.append(f"  {c['case']:8s} {c['source']:18s} {' '.join(f'{v:9.4g}' for v in pr):>38s} "
-                   f"{' '.join(f'{v:10.4g}' for v in de):>42s} {c['max_relative_error']:11.2%}  {verdict}")
+                   f"{' '.join(f'{v:10.4g}' for v in de):>42s} {c['max_relative_error']:11.2%}  {verdict}"
+                   f"  [{' '.join(c['coefficients'])}]")
         if "fit" in c:
             f = c["fit"]
             out.append(f"      identifiable: E-I_f = {f['D']:.4g} (stated {f['stated_D']:.4g}) kg m^2, "

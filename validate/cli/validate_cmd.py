@@ -115,7 +115,7 @@ def _human(rep):
                + ", ".join(f"{c.case} {_fmt(c.linear.max_real_pole_off_axis, '.3g')}" for c in rep.cases) + ")")
     b = rep.box
     out.append(f"Load box: load {b.box.load_mass[0]:g}-{b.box.load_mass[1]:g} kg, h_b {b.box.h_b[0]:g}-"
-               f"{b.box.h_b[1]:g} m, I_b = m_b h_b^2; {b.samples} samples (seed {b.seed}) + local search")
+               f"{b.box.h_b[1]:g} m, {b.box.inertia_rule}; {b.samples} samples (seed {b.seed}) + local search")
     out.append(f"  worst max Re pole {_fmt(b.worst_max_real_pole, '.4g')} at load {b.worst_load_mass:.3g} kg, "
                f"h_b {b.worst_h_b:.4g} m; off the axis {_fmt(b.worst_max_real_pole_off_axis, '.4g')}")
     out.append(f"  stable fraction {b.stable_fraction:.1%} (+- {b.stable_fraction_se:.1%}), stable or marginal "
