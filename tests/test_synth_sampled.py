@@ -12,7 +12,6 @@ certificate uses.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import warnings
@@ -26,7 +25,7 @@ from derive.controllers import controller_from_dict, controller_to_dict
 from derive.errors import InputError, ParameterError
 from derive.params import parameters_from_dict
 from derive.requirements import DEFAULTS, requirements_from_dict
-from synth.fixed.core import LOAD_BOX
+from derive.loadbox import load_box_of
 from synth.fixed.sampled import (SampledContext, certify_sampled, discrete_controller, discrete_plant,
                                  lower_bounds, sampled_design, sampled_spec)
 
@@ -62,8 +61,9 @@ def _box_params(nom, m, h):
 
 def _independent_plants(ps, n=21):
     out = [(c.name, linear_plant(c.parameters, c.name).ss) for c in ps.cases]
-    for m in np.linspace(*LOAD_BOX["load_mass"], n):
-        for h in np.linspace(*LOAD_BOX["h_b"], n):
+    (m_range, h_range) = load_box_of(ps).bounds
+    for m in np.linspace(*m_range, n):
+        for h in np.linspace(*h_range, n):
             out.append((f"m{m:.2f}_h{h:.4f}", linear_plant(_box_params(ps.nominal, m, h)).ss))
     return out
 

@@ -45,22 +45,9 @@ from derive.lti import as_siso, evalfr
 
 __all__ = ["STRUCTURES", "Structure", "make_structure", "controller_ss", "theta_from_ss",
            "DesignPlant", "PlantSet", "design_plant_set", "load_box_plants",
-           "eval_weight", "FrequencyData", "frequency_data", "grid_objective", "responses", "LOAD_BOX"]
+           "eval_weight", "FrequencyData", "frequency_data", "grid_objective", "responses"]
 
 STRUCTURES = ("tf", "pd")
-
-
-def _shipped_box():
-    from derive.loadbox import load_box_of
-    from derive.params import load_parameters
-
-    box = load_box_of(load_parameters())
-    return {"load_mass": box.load_mass, "h_b": box.h_b}
-
-
-#: The load box of the shipped parameter file (derive.loadbox.load_box_of of paper.toml), for the
-#: sampled-loop design of :mod:`synth.fixed.sampled`, which does not yet take the file's box.
-LOAD_BOX = _shipped_box()
 
 
 @dataclass(frozen=True)

@@ -69,12 +69,13 @@ from derive.errors import InfeasibleError, InputError
 
 from derive.lti import closed_loop_matrix, closed_loop_system, disk_margin, freqresp, hinf_norm, is_stable
 
-from synth.fixed.core import LOAD_BOX, _poly_eval, controller_ss, make_structure, theta_from_ss
+from derive.loadbox import load_box_of
+from synth.fixed.core import _poly_eval, controller_ss, make_structure, theta_from_ss
 
 __all__ = ["METHODS", "SampledSpec", "sampled_spec", "discrete_plant", "discrete_controller",
            "SampledContext",
            "WorstCase", "SampledDesign", "certify_sampled", "sampled_design", "lower_bounds",
-           "LowerBounds", "box_point_parameters"]
+           "LowerBounds"]
 
 METHODS = ("tustin", "zoh")
 #: Strict stability: every discrete closed-loop pole has |z| <= exp(-STABILITY_RATE Ts)
@@ -240,16 +241,6 @@ def _dense_grid(ts, n):
 
 # --------------------------------------------------------------------------- plants of the box
 
-def box_point_parameters(nominal, load_mass, h_b):
-    """p = box_point_parameters(nominal, m, h): the vehicle with a load m (kg) at CoG height h (m).
-
-    Point-mass convention of Table 1: m_b = m_b0 + m, I_b = m_b h^2 (the load
-    box of :data:`synth.fixed.core.LOAD_BOX`).
-    """
-    mb = nominal.m_b + float(load_mass)
-    return nominal.replace(m_b=mb, h_b=float(h_b), I_b=mb * float(h_b) ** 2)
-
-
 def _continuous_plant(params):
     from derive.linearize import matrices
     A, B, _ = matrices(params)
@@ -287,8 +278,9 @@ class SampledContext:
                  for c in parameter_set.cases]
         self.cases = tuple(cases)
         self.named = {p.name: p for p in cases}
-        self.design = list(cases) + [self._box_plant(m, h) for m, h in _box_points(n_box, n_box)]
-        self.dense = tuple(self._box_plant(m, h) for m, h in _box_points(*certify_grid))
+        self.box = load_box_of(parameter_set)
+        self.design = list(cases) + [self._box_plant(m, h) for m, h in self.box.grid(n_box, n_box)]
+        self.dense = tuple(self._box_plant(m, h) for m, h in self.box.grid(*certify_grid))
         self.certify_grid = tuple(certify_grid)
         top = spec.nyquist
         self.grid = np.unique(np.concatenate([np.logspace(-2, math.log10(top * (1 - 1e-4)), n_grid),
@@ -305,7 +297,7 @@ class SampledContext:
         name = f"box_m{m:.4g}kg_h{h * 1000:.4g}mm".replace(".", "p")
         if name in self.named:
             return self.named[name]
-        p = box_point_parameters(self.parameter_set.nominal, m, h)
+        p = self.box.parameters(self.parameter_set.nominal, m, h, validate=False)
         plant = _DiscretePlant(name, *_plant_matrices(*_continuous_plant(p), self.spec), "box", (float(m), float(h)))
         self.named[name] = plant
         return plant
@@ -409,11 +401,6 @@ class _Matrices:
     B: np.ndarray
     C: np.ndarray
     D: np.ndarray
-
-
-def _box_points(n_mass, n_height):
-    return [(m, h) for m in np.linspace(*LOAD_BOX["load_mass"], n_mass)
-            for h in np.linspace(*LOAD_BOX["h_b"], n_height)]
 
 
 # --------------------------------------------------------------------------- lower bounds
@@ -608,7 +595,7 @@ def _disk_margins(p, Kd, ts, w):
 
 def _box_local_search(ctx, Km, m0, h0):
     """Bounded Powell search for the largest grid ||S|| over the continuous box, from (m0, h0)."""
-    (m_lo, m_hi), (h_lo, h_hi) = LOAD_BOX["load_mass"], LOAD_BOX["h_b"]
+    (m_lo, m_hi), (h_lo, h_hi) = ctx.box.bounds
     Kz = _response(*Km, ctx.dense_w, ctx.spec.ts)
     count = [0]
 
