@@ -406,7 +406,7 @@ def _write_controller(build, report, rec):
     """controller/recommended.json and the C files, as ``flywheel-bike export`` writes them."""
     if rec.name is None:
         return
-    from validate.cli.export_cmd import export_controller
+    from validate.deploy.export import export_controller
 
     ctrl_dir = build / "controller"
     ctrl_dir.mkdir(parents=True, exist_ok=True)
