@@ -23,16 +23,18 @@ import numpy as np
 import slycot
 
 from derive.errors import ReductionError
-from derive.lti import is_stable
 
 __all__ = ["ctrb_factor", "obsv_factor", "psd_factor", "sqrt_balanced_truncation",
            "hankel_singular_values"]
 
 
 def _check_stable(A, who):
-    """Raise unless A is stable by :func:`derive.lti.is_stable` (the Lyapunov equations need it)."""
-    if not is_stable(A):
-        ev = np.linalg.eigvals(A)
+    """Raise unless every computed eigenvalue of A has Re < 0: the precondition of SLICOT's
+    Lyapunov solver (SB03OD), not the closed-loop stability verdict of :func:`derive.lti.is_stable`,
+    whose boundary tolerance grows with ||A|| and would refuse the badly scaled but stable
+    coprime factors of a high-order RH-inf controller (a pole at -0.18 with ||A|| ~ 1e8)."""
+    ev = np.linalg.eigvals(np.asarray(A, float))
+    if ev.size and not np.max(ev.real) < 0:
         raise ReductionError(f"{who}: expected a stable A (all Re < 0) but found a pole at "
                              f"{ev[np.argmax(ev.real)]:.6g}")
 

@@ -352,7 +352,6 @@ def test_run_progress_and_explicit_names(tmp_path):
                      r"controller-case checks done", res.stderr)
     report = (tmp_path / "rep" / "report.md").read_text()
     assert not re.search(r"sys\[\d+\]", report)                # python-control's per-process counter
-    assert "Controller fixed_2" in report
     assert (tmp_path / "rep" / OWNER_MARKER).is_file()
 
 

@@ -6,7 +6,7 @@ import pytest
 import scipy.integrate
 import scipy.linalg
 import slycot
-from hypothesis import HealthCheck, given, settings
+from hypothesis import assume, HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from derive.controllers import paper_controller
@@ -359,6 +359,8 @@ def test_random_unstable_systems_order_and_poles(seed, ns, nu, method, data):
     if method == "zilouchian":
         P, Q = lyapunov_gramians(sys)
         lam = np.linalg.eigvals(P @ Q)
+        # an eigenvalue of P Q at rounding level (a nearly non-minimal system) has no decidable sign
+        assume(np.min(np.abs(lam)) > 1e-12 * np.max(np.abs(lam)))
         if np.any(np.abs(lam.imag) > 1e-6 * np.max(np.abs(lam))) or np.any(lam.real <= 0):
             with pytest.raises(AssumptionError, match="no balanced structure"):
                 reduce(sys, order, method=method)

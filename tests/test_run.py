@@ -6,12 +6,14 @@ minutes); the CLI tests reuse its result.
 
 import json
 
+import control as ct
 import numpy as np
 import pytest
 
 import validate.cli.run_cmd as run_cli
 from derive import linear_plant, load_parameters
 from derive.controllers import controller_from_dict
+from derive.io import OWNER_MARKER
 from validate.report.claims import CONFIRMED, PARTLY, REFUTED
 from validate.cli import main
 from validate.report.writer import results_dict, write_run_outputs
@@ -108,6 +110,7 @@ def test_fixed_met_targets(report):
 def test_run_cli_writes_report_atomically(tmp_path, capsys, cached_run):
     out = tmp_path / "report"
     out.mkdir()
+    (out / OWNER_MARKER).write_text("")   # an earlier report directory, which run may replace
     (out / "stale.txt").write_text("from an earlier run")
     assert main(["run", "--out", str(out), "--json"]) == 0
     stdout = capsys.readouterr().out
@@ -131,7 +134,7 @@ def test_interrupted_run_leaves_the_previous_results(tmp_path, report, monkeypat
     import validate.report.writer as rep
 
     # the figures are checked by test_run_cli_writes_report_atomically; here only the atomic replace
-    monkeypatch.setattr(rep, "_figures", lambda report, fig_dir, workers=None: [])
+    monkeypatch.setattr(rep, "_figures", lambda report, fig_dir, workers=None, recommendation=None: [])
     out = tmp_path / "report"
     write_run_outputs(report, (), out)
     before = (out / "results.json").read_text()
@@ -186,3 +189,41 @@ def test_paper_preset_keeps_the_whole_claims_ledger(report, claims):
     K = controller_from_dict(rec["controller"], rec["name"]).ss
     for case in load_parameters().cases:
         assert _closed_loop_max_real(linear_plant(case.parameters).ss, K) < 0, case.name
+
+
+def _delayed_zoh_plant(G, ts, delay):
+    """ZOH plant with ``delay`` whole samples of computation delay, from python-control only."""
+    Gd = ct.c2d(G, ts, "zoh")
+    for _ in range(delay):
+        Gd = ct.series(ct.ss([[0.0]], [[1.0]], [[1.0]], [[0.0]], ts), Gd)   # u reaches the plant one sample later
+    return Gd
+
+
+def test_recommendation_states_the_requirements_verdict(report, claims):
+    """The sampled loop's front against [requirements]: a point within ks_max whose discrete loop (ZOH plant,
+    the delay, K(z) as exported) is strictly stable on every load case, checked without the project's code."""
+    data = results_dict(report, tuple(claims.values()))
+    req = data["recommended"]["requirements"]
+    assert req is not None and set(req) >= {"met", "problems", "budget", "worst_case", "controller"}
+    spec = report.front.requirements
+    if req["controller"] is None:
+        assert not req["met"] and req["problems"]
+        return
+    wc = req["worst_case"]
+    assert wc["KS_inf"] <= spec.ks_max * (1 + 1e-6)
+    Kd = controller_from_dict(req["controller"], "front point").ss
+    assert Kd.dt == pytest.approx(spec.ts)
+    for case in load_parameters().cases:
+        Gd = _delayed_zoh_plant(linear_plant(case.parameters).ss, spec.ts, spec.delay)
+        L = ct.feedback(ct.series(Kd, Gd), 1)
+        assert np.max(np.abs(L.poles())) < 1, case.name
+
+
+def test_report_names_its_systems_explicitly(report, claims):
+    """report.md carries no python-control automatic name ("sys[N]" counts systems per process)."""
+    import re
+
+    from validate.report.writer import render_markdown
+    md = render_markdown(report, tuple(claims.values()), [])
+    assert not re.search(r"sys\[\d+\]", md)
+    assert "Controller fixed_2" in md          # the deployment study of the order-2 design, by name

@@ -157,8 +157,9 @@ def test_results_json_is_portable_and_versioned(results):
 
 def test_c_files_are_what_export_writes(out_dir, tmp_path, capsys):
     ctrl = out_dir / "controller"
-    assert sorted(p.name for p in ctrl.iterdir()) == ["flywheel_bike_controller.c", "flywheel_bike_controller.h",
-                                                       "recommended.json"]
+    names = sorted(p.name for p in ctrl.iterdir())
+    assert [n for n in names if n != "front_point.json"] == ["flywheel_bike_controller.c",
+                                                             "flywheel_bike_controller.h", "recommended.json"]
     md = (out_dir / "report.md").read_text()
     assert md.startswith("# flywheel-bike report") and "## Recommended controller" in md.split("## Controllers")[0]
     assert "flywheel-bike export --controller controller/recommended.json --params small_vehicle.toml" in md

@@ -85,6 +85,8 @@ class Recommendation:
     verdict: object                 # ControllerVerdict of the recommended controller, or None
     sampled: object                 # validate.deploy.SampledLoopCheck at ts, or None
     candidates: tuple               # Candidate, in report order
+    requirements: object = None     # validate.report.front.FrontRecommendation (the sampled loop's front
+                                    # against the file's [requirements]), None without a front
 
     @property
     def controller(self):
@@ -109,7 +111,25 @@ class Recommendation:
             "sampled": ({c.name: {"spectral_radius": c.spectral_radius, "discrete_stable": c.discrete_stable}
                          for c in self.sampled.cases} if self.sampled is not None else None),
             "candidates": [c.as_dict() for c in self.candidates],
+            "requirements": self.requirements_dict(),
         }
+
+    @property
+    def front_controller(self):
+        """The front's discrete controller that meets the requirements (controller-file dict), or None."""
+        r = self.requirements
+        if r is None or r.point is None:
+            return None
+        d = r.point.design
+        return controller_to_dict(d.discrete, name=f"front{d.order}",
+                                  metadata={"why": "sampled-loop front point within ks_max", "ts": d.spec.ts,
+                                            "delay_samples": d.spec.delay})
+
+    def requirements_dict(self):
+        """The requirements verdict: ``met``, ``problems`` and the front's point (None without a front)."""
+        if self.requirements is None:
+            return None
+        return dict(self.requirements.to_dict(), controller=self.front_controller)
 
 
 def _field(requirements, name, default):
@@ -154,6 +174,7 @@ def recommend(report, requirements=None):
         candidates.append(Candidate(v.controller.key, v.controller.order, v.stable_all, box_ok, sampled_ok,
                                     radius, v.worst_disk_margin))
     eligible = [c for c in candidates if c.eligible]
+    front_verdict = _front_verdict(report)
 
     def failure(c):
         return ("unstable on some load case" if not c.stable_all else
@@ -163,7 +184,7 @@ def recommend(report, requirements=None):
     if not eligible:
         return Recommendation(None, "no controller passes the rule: "
                               + "; ".join(f"{c.key}: {failure(c)}" for c in candidates), RULE, ts, delay,
-                              None, None, tuple(candidates))
+                              None, None, tuple(candidates), front_verdict)
     best = min(eligible, key=lambda c: (c.order, -c.worst_disk_margin, c.key))
     same = [c for c in eligible if c.order == best.order and c is not best]
     lower = [c for c in candidates if c.order < best.order]
@@ -176,4 +197,15 @@ def recommend(report, requirements=None):
     if lower:
         why += "; the lower-order ones fail: " + ", ".join(f"{c.key} ({failure(c)})" for c in lower)
     verdict = report.verdict(best.key)
-    return Recommendation(best.key, why, RULE, ts, delay, verdict, checks[best.key], tuple(candidates))
+    return Recommendation(best.key, why, RULE, ts, delay, verdict, checks[best.key], tuple(candidates),
+                          front_verdict)
+
+
+def _front_verdict(report):
+    """The sampled loop's Pareto front against the requirements it was traced for
+    (:func:`validate.report.front.recommend_from_front`), None when the run has no front."""
+    section = getattr(report, "front", None)
+    if section is None:
+        return None
+    from validate.report.front import recommend_from_front
+    return recommend_from_front(section.front, section.requirements)

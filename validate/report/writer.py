@@ -261,10 +261,33 @@ def _figures(report, fig_dir, workers=None, recommendation=None):
     return out
 
 
+def _requirements_lines(report, rec):
+    """The sampled loop's front against the requirements: the point that meets them, or by how much not."""
+    r = rec.requirements
+    if r is None:
+        return []
+    req = report.front.requirements
+    head = (f"Against the requirements (Ts = {req.ts:g} s, {req.delay} sample(s) of computation delay, "
+            f"nominal ||KS||inf <= {req.ks_max:g} V/rad"
+            + (f", disk margin >= {req.min_disk_margin:g}" if req.min_disk_margin is not None else "")
+            + f", order {req.order}; `[requirements]` of the parameter file or its defaults): ")
+    if r.point is None:
+        return [head + "not met. " + " ".join(r.problems), ""]
+    wc = r.point.design.worst_case
+    text = (f"the order-{req.order} front's point at the budget {r.point.budget:.1f} V/rad, worst-case "
+            f"||S||inf {wc.S_inf:.4g} over the load box (disk margin {wc.disk_margin:.4g}), ||T||inf "
+            f"{wc.T_inf:.4g}, nominal ||KS||inf {wc.KS_inf:.1f} V/rad, largest |z| {wc.spectral_radius:.6g}; "
+            "its discrete controller (with `dt`) is `controller/front_point.json`, exported as it is by "
+            "`flywheel-bike export --controller controller/front_point.json`.")
+    if not r.met:
+        text += " Not every requirement is met: " + " ".join(r.problems)
+    return [head + text, ""]
+
+
 def _recommendation_section(report, rec):
     L = ["## Recommended controller", ""]
     if rec.name is None:
-        L += [f"**None.** Rule: {rec.rule}.", "", rec.why, ""]
+        L += [f"**None.** Rule: {rec.rule}.", "", rec.why, ""] + _requirements_lines(report, rec)
         return L
     v = rec.verdict
     L += [f"**{rec.name}** (order {v.controller.order}; {v.controller.note}).", "",
@@ -286,7 +309,7 @@ def _recommendation_section(report, rec):
     L += ["The controller file is `controller/recommended.json`; its C99 code for the board is "
           "`controller/flywheel_bike_controller.h` and `.c`. Run in this directory (with the parameter file "
           "beside it), this command reproduces them:", "", "```", cmd, "```", ""]
-    return L
+    return L + _requirements_lines(report, rec)
 
 
 def _box_text(box):
@@ -403,12 +426,17 @@ def _coeffs(c, which):
 
 
 def _write_controller(build, report, rec):
-    """controller/recommended.json and the C files, as ``flywheel-bike export`` writes them."""
+    """controller/recommended.json and the C files, as ``flywheel-bike export`` writes them; and
+    controller/front_point.json, the front's point for the requirements, when there is one."""
+    ctrl_dir = build / "controller"
+    front = rec.front_controller
+    if front is not None:
+        ctrl_dir.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(ctrl_dir / "front_point.json", dumps_json(front) + "\n")
     if rec.name is None:
         return
     from validate.deploy.export import export_controller
 
-    ctrl_dir = build / "controller"
     ctrl_dir.mkdir(parents=True, exist_ok=True)
     path = save_controller(ctrl_dir / "recommended.json", rec.verdict.controller.ss,
                            metadata={"why": rec.why, "ts": rec.ts, "parameters": _file_name(report.parameters_source)},
