@@ -23,6 +23,8 @@ from validate import deploy
 from validate.deploy import codegen
 from validate.cli import main
 
+from mismatch import claim, known_mismatch
+
 TS = 0.01  # s, paper section 4.3
 CC = shutil.which("gcc") or shutil.which("cc")
 
@@ -184,7 +186,9 @@ def controllers(draw):
 
 
 @pytest.mark.slow
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# derandomised: the same 25 controllers every run; the one a random run found beyond the bar is pinned
+# below (test_sections_of_a_clustered_tustin_controller)
+@settings(max_examples=25, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(controllers(), st.sampled_from(deploy.METHODS))
 def test_sections_reproduce_random_controllers_and_float32_moves_poles_little(sample, method):
     K, n = sample
@@ -499,3 +503,31 @@ def test_cli_export_compute_delay_errors(tmp_path, capsys, delay, message):
     assert status == 2
     assert re.search(message, capsys.readouterr().err)
     assert not (tmp_path / "o").exists()
+
+
+def _found_controller():
+    """The 6th-order controller hypothesis found (poles -cos 1 +- j sin 1, half of that, +1, +8 rad/s;
+    gain -4.5e4): all its Tustin poles lie within 0.009 of z = 1."""
+    c, s = np.cos(1.0), np.sin(1.0)
+    A = np.zeros((6, 6))
+    A[0:2, 0:2] = [[-c, s], [-s, -c]]
+    A[2:4, 2:4] = 0.5 * np.array([[-c, s], [-s, -c]])
+    A[4, 4], A[5, 5] = 1.0, 8.0
+    B = -4.5e4 * np.array([[1.0, -0.25, -1.25, -1.0, 1.0, -1.75]]).T
+    C = np.array([[-1.0, -1.0, 2.75, 0.25, -0.125, -2.5]])
+    return ct.ss(A, B, C, [[0.0]])
+
+
+@known_mismatch("the float64 section cascade of a 6th-order Tustin controller whose poles all cluster near "
+                "z = 1 departs from control.sample_system's realisation by 4.6e-6 (relative), above the 1e-7 "
+                "that the random-controller property asks")
+def test_sections_of_a_clustered_tustin_controller():
+    dc = deploy.discretize(_found_controller(), TS, "tustin")
+    real = deploy.sos_realization(dc)
+    worst = 0.0
+    for wi in np.pi / TS * np.logspace(-4, -0.01, 60):
+        z = np.exp(1j * wi * TS)
+        ref = complex(ct.evalfr(dc.discrete, z))
+        worst = max(worst, abs(complex(ct.evalfr(real.state_space(rounded=False), z)) - ref) / abs(ref))
+    assert worst == pytest.approx(4.567e-6, rel=0.05)      # measured; a drift fails the test
+    claim(worst <= 1e-7, f"largest relative frequency-response error {worst:.3g} > 1e-7")

@@ -326,7 +326,9 @@ def _start_run(tmp_path, wait_for):
                                            (signal.SIGTERM, "writing report")])
 def test_signals_stop_every_process(tmp_path, sig, wait_for):
     proc, workers = _start_run(tmp_path, wait_for)
-    time.sleep(1.0)
+    # the search lasts long enough for its workers to start; the write phase of a one-case run takes
+    # about a second, so the signal goes out as soon as it begins
+    time.sleep(1.0 if wait_for == "fixed-structure search" else 0.2)
     workers = sorted(set(workers) | set(_children(proc.pid)))
     t0 = time.monotonic()
     os.kill(proc.pid, sig)
