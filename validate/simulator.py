@@ -534,15 +534,7 @@ class ClosedLoopSimulator:
             if self.nk:
                 ev.append(np.linalg.eigvals(Ak))
             rho = float(np.max(np.abs(np.concatenate(ev))))
-        if step is None:
-            hmax = min(5e-3, 1.0 / rho) if rho > 0 else 5e-3
-            m = max(1, int(math.ceil(self.Ts / hmax - 1e-9)))
-        else:
-            if not (isinstance(step, (int, float)) and 0 < step <= self.Ts):
-                raise InputError(f"step: expected 0 < step <= Ts = {self.Ts} but found {step!r}")
-            m = int(round(self.Ts / step))
-            if abs(m * step - self.Ts) > 1e-9 * self.Ts:
-                raise InputError(f"step: expected a divisor of Ts = {self.Ts} but found {step!r}")
+        m = _substeps(self.Ts, step, min(5e-3, 1.0 / rho) if rho > 0 else 5e-3)
         self.substeps = m
         self.step = self.Ts / m
         self._sample_fn = self._build_sample()
@@ -563,14 +555,7 @@ class ClosedLoopSimulator:
         if not (math.isfinite(self.Ts) and self.Ts > 0):
             raise InputError(f"controller step: expected a positive sampling period Ts but found {self.Ts!r}")
         self.compute_delay = check_compute_delay(compute_delay, self.Ts)
-        if step is None:
-            m = max(1, int(math.ceil(self.Ts / STEP_ENGINE_MAX_STEP - 1e-9)))
-        else:
-            if not (isinstance(step, (int, float)) and 0 < step <= self.Ts):
-                raise InputError(f"step: expected 0 < step <= Ts = {self.Ts} but found {step!r}")
-            m = int(round(self.Ts / step))
-            if abs(m * step - self.Ts) > 1e-9 * self.Ts:
-                raise InputError(f"step: expected a divisor of Ts = {self.Ts} but found {step!r}")
+        m = _substeps(self.Ts, step, STEP_ENGINE_MAX_STEP)
         self.substeps = m
         self.step = self.Ts / m
         self.nk = None
@@ -933,3 +918,16 @@ def reference_trajectory(controller, x0, t_grid, params=None, tau_d=0.0, U_max=N
     z0 = np.concatenate([np.asarray(x0, float).reshape(3), np.zeros(nz - 3)])
     xf = np.asarray(I(x0=z0)["xf"])
     return np.vstack([z0[None, :], xf.T])
+
+
+def _substeps(ts, step, hmax):
+    """Number of RK4 substeps per sample: ``step`` (a divisor of ``ts``) if given, else the fewest
+    substeps no longer than ``hmax``."""
+    if step is None:
+        return max(1, int(math.ceil(ts / hmax - 1e-9)))
+    if not (isinstance(step, (int, float)) and 0 < step <= ts):
+        raise InputError(f"step: expected 0 < step <= Ts = {ts} but found {step!r}")
+    m = int(round(ts / step))
+    if abs(m * step - ts) > 1e-9 * ts:
+        raise InputError(f"step: expected a divisor of Ts = {ts} but found {step!r}")
+    return m
