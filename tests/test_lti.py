@@ -340,8 +340,10 @@ def test_disk_margin_against_control_disk_margins(seed, skew):
     L = ct.series(K, G)
     w = np.logspace(-3, 4, 20000)
     dm, dgm, dpm = ct.disk_margins(L, w, skew=skew)
-    # python-control evaluates on the grid: its minimum over the grid cannot be below the exact value
-    assert dm >= alpha * (1 - 1e-9)
+    # python-control evaluates on the grid: its minimum over the grid cannot be below the exact value;
+    # alpha = 1/gamma with the norm bracketed in [gamma, (1 + 2 rtol) gamma], rtol = 1e-9 (hinf_norm), so
+    # the exact value is at least alpha / (1 + 2e-9)
+    assert dm >= alpha / (1 + 2e-9)
     assert dm == pytest.approx(alpha, rel=1e-3)
     lo, hi = disk_gain_margin(alpha, skew)
     assert lo < 1 < hi
