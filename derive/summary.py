@@ -10,9 +10,9 @@ the paper's eqs. (36)-(40) for the shipped file).
 
 from __future__ import annotations
 
-import numpy as np
-
 from pathlib import Path
+
+import numpy as np
 
 from derive.linearize import PRINTED_B_ERRATA, linear_plant, tf_coefficients
 from derive.reference import COEFFICIENT_TOLERANCE, compare_references
