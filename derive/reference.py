@@ -46,7 +46,7 @@ from .errors import InputError
 from .linearize import linear_plant, tf_coefficients
 from .loadbox import box_parameters
 
-__all__ = ["Reference", "parse_reference", "PlantFit", "PlantComparison", "compare_with_reference",
+__all__ = ["Reference", "parse_reference", "named_coefficients", "PlantFit", "PlantComparison", "compare_with_reference",
            "compare_references", "fit_reference", "COEFFICIENT_TOLERANCE", "PLANT_ORDER"]
 
 COEFFICIENT_TOLERANCE = 5e-3
@@ -173,6 +173,14 @@ class PlantComparison:
 
 _NAMES_NUM = ("b2", "b1", "b0")
 _NAMES_DEN = ("a2", "a1", "a0")
+
+
+def named_coefficients(num, den, names):
+    """``values = named_coefficients(num, den, names)``: the coefficients called ``names`` (of b2 b1 b0
+    a2 a1 a0) of num/den with the denominator made monic, as the comparison reports them."""
+    num = [0.0] * (PLANT_ORDER - len(num)) + [v / den[0] for v in num]
+    values = dict(zip(_NAMES_NUM + _NAMES_DEN, num + [v / den[0] for v in den[1:]]))
+    return [values[n] for n in names]
 
 
 def _errors(reference, num, den):

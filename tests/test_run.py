@@ -203,7 +203,7 @@ def test_recommendation_states_the_requirements_verdict(report, claims):
     """The sampled loop's front against [requirements]: a point within ks_max whose discrete loop (ZOH plant,
     the delay, K(z) as exported) is strictly stable on every load case, checked without the project's code."""
     data = results_dict(report, tuple(claims.values()))
-    req = data["recommended"]["requirements"]
+    req = data["pareto_front"]["recommendation"]
     assert req is not None and set(req) >= {"met", "problems", "budget", "worst_case", "controller"}
     spec = report.front.requirements
     if req["controller"] is None:

@@ -10,6 +10,7 @@ from derive.io import dumps_json, progress
 from derive.linearize import linearization
 from derive.mechanics import equations_of_motion
 from derive.params import load_parameters
+from derive.reference import named_coefficients
 from derive.summary import derive_report
 
 __all__ = ["register"]
@@ -35,13 +36,6 @@ def _poly_str(coeffs, var="s"):
         mono = "" if power == 0 else (var if power == 1 else f"{var}^{power}")
         terms.append(f"{c:+.4g}" + (f" {mono}" if mono else ""))
     return " ".join(terms).lstrip("+") if terms else "0"
-
-
-def _compared(num, den, names):
-    """The coefficients called ``names`` (b2 b1 b0 a2 a1 a0) of num/den with a monic denominator."""
-    num = [0.0] * (3 - len(num)) + [v / den[0] for v in num]
-    values = dict(zip(("b2", "b1", "b0", "a2", "a1", "a0"), num + [v / den[0] for v in den[1:]]))
-    return [values[n] for n in names]
 
 
 def _human(report, eom, lin):
@@ -74,8 +68,8 @@ def _human(report, eom, lin):
                "compared coefficients in brackets):")
     out.append(f"  {'case':8s} {'source':18s} {'reference':>38s} {'derived':>42s} {'max rel err':>11s}  verdict")
     for c in report["reference_comparison"]:
-        pr = _compared(c["reference_num"], c["reference_den"], c["coefficients"])
-        de = _compared(c["derived_num"], c["derived_den"], c["coefficients"])
+        pr = named_coefficients(c["reference_num"], c["reference_den"], c["coefficients"])
+        de = named_coefficients(c["derived_num"], c["derived_den"], c["coefficients"])
         verdict = "reproduces" if c["reproduces"] else "DOES NOT reproduce"
         out.append(f"  {c['case']:8s} {c['source']:18s} {' '.join(f'{v:9.4g}' for v in pr):>38s} "
                    f"{' '.join(f'{v:10.4g}' for v in de):>42s} {c['max_relative_error']:11.2%}  {verdict}"

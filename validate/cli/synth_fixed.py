@@ -10,7 +10,7 @@ from __future__ import annotations
 from synth.fixed import APPROACHES, fixed_structure_search
 from synth.report import fixed_synth_report
 
-__all__ = ["add_fixed_arguments", "synth_fixed", "format_result", "register_synth_method"]
+__all__ = ["add_fixed_arguments", "synth_fixed", "emit_design", "format_result", "register_synth_method"]
 
 
 def add_fixed_arguments(parser):
@@ -41,7 +41,7 @@ def synth_fixed(args):
     with ``--json`` only JSON on stdout.  Progress goes to stderr.
     """
     from derive import load_parameters
-    from derive.io import dumps_json, progress
+    from derive.io import progress
 
     if any(getattr(args, k, None) not in (None, False) for k in ("ts", "delay", "pareto", "prewarp", "ks_max")):
         from validate.cli.synth_sampled import synth_sampled
@@ -57,16 +57,23 @@ def synth_fixed(args):
     res = fixed_structure_search(ps, order=order, structure=structure,
                                  approach=getattr(args, "approach", "convex+local"),
                                  seed=getattr(args, "seed", 0))
-    data = fixed_synth_report(res, ps, case)
+    return emit_design(args, fixed_synth_report(res, ps, case), res.controller, lambda: format_result(res))
+
+
+def emit_design(args, data, controller, table):
+    """status = emit_design(args, data, K, table): ``--out`` (the controller file, atomic), then only
+    the JSON document with ``--json``, else the human-readable ``table()``."""
+    from derive.controllers import save_controller
+    from derive.io import dumps_json
+
     out = getattr(args, "out", None)
     if out:
-        from derive.controllers import save_controller
-        save_controller(out, res.controller, metadata=data["controller"]["metadata"],
+        save_controller(out, controller, metadata=data["controller"]["metadata"],
                         name=data["controller"].get("name"))
     if getattr(args, "json", False):
         print(dumps_json(data))
         return 0
-    print(format_result(res))
+    print(table())
     return 0
 
 

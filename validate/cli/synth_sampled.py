@@ -20,12 +20,11 @@ from __future__ import annotations
 
 import math
 
-import control as ct
-import numpy as np
-
 from derive.errors import InputError
+from synth.report import sampled_synth_report
+from validate.cli.synth_fixed import emit_design
 
-__all__ = ["add_sampled_arguments", "synth_sampled", "sampled_result_to_json", "format_sampled",
+__all__ = ["add_sampled_arguments", "synth_sampled", "format_sampled",
            "sampled_spec_from_args"]
 
 
@@ -77,78 +76,6 @@ def sampled_spec_from_args(args):
     return spec, problems
 
 
-def _case_rows(d):
-    return {name: {"spectral_radius": rho, "S_inf": s, "T_inf": t, "KS_inf": ks}
-            for name, rho, s, t, ks in d.cases}
-
-
-def sampled_result_to_json(d, parameter_set, case="nominal", front=None, lower=None):
-    """data = sampled_result_to_json(design, ps, case): the JSON document of a sampled design."""
-    from derive.controllers import controller_to_dict
-    from synth.analysis import parity_interlacing
-    from derive import linear_plant
-    from derive.lti import closed_loop_system, hinf_norm
-    from synth.fixed.sampled import discrete_plant, lower_bounds
-
-    c = parameter_set.case(case)
-    G = linear_plant(c.parameters, c.name).ss
-    Gd = discrete_plant(G, d.spec)
-    Kd = d.discrete
-    M = closed_loop_system(Gd, Kd)                 # outputs alpha (T), e (S), U (KS)
-    poles = np.linalg.eigvals(np.asarray(M.A, float))
-    from derive.lti import is_stable
-    stable = is_stable(np.asarray(M.A, float), d.spec.ts)
-    norms = None
-    if stable:
-        norms = {"S": hinf_norm(M[1, 0])[0], "KS": hinf_norm(M[2, 0])[0], "T": hinf_norm(M[0, 0])[0]}
-    lb = lower or lower_bounds(parameter_set, d.spec)
-    wc = d.worst_case
-    pip = parity_interlacing(G)
-    rows = _case_rows(d)
-    L = ct.series(Kd, Gd)
-    margins = {}
-    w = np.logspace(-3, math.log10(0.999 * math.pi / d.spec.ts), 1500)
-    for name, _, _, _, _ in d.cases:
-        Gc = discrete_plant(linear_plant(parameter_set.case(name).parameters, name).ss, d.spec)
-        dm, dgm, dpm = ct.disk_margins(ct.series(Kd, Gc), w, skew=0.0)
-        margins[name] = {"gain_margin": [1.0 / float(dgm), float(dgm)], "phase_margin_deg": float(dpm),
-                         "disk_margin_balanced": float(dm)}
-    del L
-    meta = {"method": "fixed", "structure": d.structure, "order": d.order, "sampled": d.spec.to_dict(),
-            "ks_max": d.ks_max, "worst_case": wc.to_dict(),
-            "sign_convention": "U = K (r - alpha), negative feedback",
-            "continuous_design": {k: np.asarray(getattr(d.controller, k), float).tolist() for k in "ABCD"}}
-    kpoles = np.linalg.eigvals(np.asarray(Kd.A, float))
-    data = {
-        "method": "fixed", "case": c.name, "gamma": wc.S_inf, "gamma_checked": wc.S_inf, "gamma_opt": None,
-        "order": d.order, "closed_loop_stable": bool(d.certified and wc.stable),
-        "spectral_abscissa": float(np.max(np.log(np.abs(poles))) / d.spec.ts),
-        "spectral_radius": float(np.max(np.abs(poles))),
-        "closed_loop_poles": [[p.real, p.imag] for p in poles],
-        "norms": norms,
-        "limits": {"sensitivity_peak_min": lb.s, "complementary_peak_min": dict(lb.t)[c.name],
-                   "effort_min": dict(lb.ks)[c.name], "integral_action_possible": False},
-        "parity_interlacing": {"strongly_stabilizable": pip.strongly_stabilizable,
-                               "controller_parity": [list(x) for x in pip.controller_parity]},
-        "details": {"design_value": d.design_value, "elapsed": d.elapsed, "objective_history": list(d.history),
-                    "theta": list(d.theta), "design_points": list(d.design_points)},
-        "controller": controller_to_dict(Kd, meta, name=f"fixed_{d.structure}{d.order}_ts{d.spec.ts:g}_d{d.spec.delay}"),
-        "worst_case_gamma": wc.S_inf, "worst_case_plant": wc.S_plant, "structure": d.structure,
-        "approach": "sampled-slsqp",
-        "plant_gammas": {n: r["S_inf"] for n, r in rows.items()},
-        "ks_norm_nominal": wc.KS_inf, "minimal_effort_bound": lb.ks_nominal,
-        "load_box_stable": wc.stable, "load_box_worst_abscissa": float(math.log(wc.spectral_radius) / d.spec.ts),
-        "load_box_grid": list(wc.box_grid),
-        "controller_poles": [[p.real, p.imag] for p in kpoles],
-        "margins": margins,
-        "ts": d.spec.ts, "delay": d.spec.delay, "discretization": d.spec.method, "prewarp": d.spec.prewarp,
-        "ks_max": d.ks_max, "worst_case": wc.to_dict(), "cases": rows, "lower_bounds": lb.to_dict(),
-    }
-    if front is not None:
-        data["front"] = front.to_dict()
-    return data
-
-
 def format_sampled(d, front=None):
     """Human-readable table of a sampled design (and its front)."""
     wc = d.worst_case
@@ -179,7 +106,7 @@ def format_sampled(d, front=None):
 def synth_sampled(args):
     """status = synth_sampled(args): the handler of ``synth --method fixed --ts ...``."""
     from derive import load_parameters
-    from derive.io import dumps_json, progress
+    from derive.io import progress
     from synth.fixed.pareto import pareto_front
     from synth.fixed.sampled import SampledContext, lower_bounds, sampled_design
 
@@ -217,14 +144,5 @@ def synth_sampled(args):
         progress(f"sampled fixed-structure design: order {order}, {spec.describe()}, "
                  f"||KS||inf <= {ks_max:g} V/rad ...")
         d = sampled_design(ctx, ks_max, verbose=True)
-    data = sampled_result_to_json(d, ps, case, front=front)
-    out = getattr(args, "out", None)
-    if out:
-        from derive.controllers import save_controller
-        save_controller(out, d.discrete, metadata=data["controller"]["metadata"],
-                        name=data["controller"].get("name"))
-    if getattr(args, "json", False):
-        print(dumps_json(data))
-        return 0
-    print(format_sampled(d, front))
-    return 0
+    data = sampled_synth_report(d, ps, case, front=front)
+    return emit_design(args, data, d.discrete, lambda: format_sampled(d, front))

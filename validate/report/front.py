@@ -34,14 +34,22 @@ class FrontRecommendation:
     met: bool
     problems: tuple
 
+    def controller_file(self):
+        """The point's discrete controller K(z) in the controller-file format (with ``dt``), or None."""
+        if self.point is None:
+            return None
+        from derive.controllers import controller_to_dict
+        d = self.point.design
+        return controller_to_dict(d.discrete, name=f"front{d.order}",
+                                  metadata={"why": "sampled-loop front point within ks_max", "ts": d.spec.ts,
+                                            "delay_samples": d.spec.delay})
+
     def to_dict(self):
         p = self.point
         return {"met": self.met, "problems": list(self.problems),
                 "budget": None if p is None else p.budget,
                 "worst_case": None if p is None else p.design.worst_case.to_dict(),
-                "controller": None if p is None else {
-                    k: __import__("numpy").asarray(getattr(p.design.discrete, k), float).tolist() for k in "ABCD"},
-                "dt": None if p is None else p.design.spec.ts}
+                "controller": self.controller_file()}
 
 
 def recommend_from_front(front, requirements):
@@ -88,7 +96,7 @@ class FrontSection:
 def front_section(parameter_set, others=(), requirements=None):
     """section = front_section(ps, [(key, K_continuous), ...]): the front and where ``others`` sit."""
     from synth.fixed.pareto import pareto_front
-    from synth.fixed.sampled import SampledContext, certify_sampled, sampled_spec
+    from synth.fixed.sampled import SampledContext, sampled_spec
 
     req = requirements or parameter_set.requirements
     spec = sampled_spec(req.ts, req.delay)
@@ -189,11 +197,13 @@ def front_table(section):
     return L
 
 
-def front_json(section):
-    """JSON-ready dict of the section."""
+def front_json(section, recommendation=None):
+    """JSON-ready dict of the section; ``recommendation`` is its :func:`recommend_from_front` when
+    already computed."""
     out = section.front.to_dict()
     out["others"] = {key: (wc if isinstance(wc, str) else wc.to_dict()) for key, wc in section.others}
     out["requirements"] = section.requirements.to_dict() if section.requirements is not None else None
-    out["recommendation"] = (recommend_from_front(section.front, section.requirements).to_dict()
-                             if section.requirements is not None else None)
+    if recommendation is None and section.requirements is not None:
+        recommendation = recommend_from_front(section.front, section.requirements)
+    out["recommendation"] = recommendation.to_dict() if recommendation is not None else None
     return out

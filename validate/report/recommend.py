@@ -111,25 +111,7 @@ class Recommendation:
             "sampled": ({c.name: {"spectral_radius": c.spectral_radius, "discrete_stable": c.discrete_stable}
                          for c in self.sampled.cases} if self.sampled is not None else None),
             "candidates": [c.as_dict() for c in self.candidates],
-            "requirements": self.requirements_dict(),
         }
-
-    @property
-    def front_controller(self):
-        """The front's discrete controller that meets the requirements (controller-file dict), or None."""
-        r = self.requirements
-        if r is None or r.point is None:
-            return None
-        d = r.point.design
-        return controller_to_dict(d.discrete, name=f"front{d.order}",
-                                  metadata={"why": "sampled-loop front point within ks_max", "ts": d.spec.ts,
-                                            "delay_samples": d.spec.delay})
-
-    def requirements_dict(self):
-        """The requirements verdict: ``met``, ``problems`` and the front's point (None without a front)."""
-        if self.requirements is None:
-            return None
-        return dict(self.requirements.to_dict(), controller=self.front_controller)
 
 
 def _field(requirements, name, default):

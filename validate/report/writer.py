@@ -31,6 +31,7 @@ import numpy as np
 from derive.controllers import controller_to_dict, load_controller, save_controller
 from derive.io import atomic_replace_dir, atomic_write_text, dumps_json
 from derive.linearize import linear_plant
+from derive.reference import named_coefficients
 
 from validate.report import figures
 from validate.report.recommend import recommend
@@ -157,7 +158,7 @@ def results_dict(report, claims, recommendation=None):
         "reduction_failures": dict(report.reduction_failures),
         "physical_limits_deg": dict(report.physical_limits),
         "controllers": verdicts,
-        "pareto_front": _front_json(report),
+        "pareto_front": _front_json(report, recommendation),
     }
     if report.is_paper:
         out["paper"] = {
@@ -175,11 +176,11 @@ def results_dict(report, claims, recommendation=None):
     return out
 
 
-def _front_json(report):
+def _front_json(report, recommendation):
     if getattr(report, "front", None) is None:
         return None
     from validate.report.front import front_json
-    data = front_json(report.front)
+    data = front_json(report.front, recommendation.requirements)
     data.pop("elapsed", None)                      # results.json carries no timings
     return data
 
@@ -348,9 +349,10 @@ def render_markdown(report, claims, figure_list, timings=None, recommendation=No
         L += ["## Plants: derived vs the reference transfer functions of the parameter file", ""]
         rows = []
         for c in comparison:
-            names = " ".join(c["coefficients"])
-            rows.append((c["case"], c["source"], names, " ".join(_num(v, ".4g") for v in _coeffs(c, "reference")),
-                         " ".join(_num(v, ".4g") for v in _coeffs(c, "derived")),
+            names = c["coefficients"]
+            ref, der = (" ".join(_num(v, ".4g") for v in named_coefficients(c[f"{w}_num"], c[f"{w}_den"], names))
+                        for w in ("reference", "derived"))
+            rows.append((c["case"], c["source"], " ".join(names), ref, der,
                          f"{c['max_relative_error']:.2%}", "yes" if c["reproduces"] else "**no**"))
         L += [_table(("case", "source", "coefficients", "reference", "derived", "max rel. error", "reproduces"),
                      rows), ""]
@@ -418,18 +420,11 @@ def render_markdown(report, claims, figure_list, timings=None, recommendation=No
     return "\n".join(L) + "\n"
 
 
-def _coeffs(c, which):
-    num, den = c[f"{which}_num"], c[f"{which}_den"]
-    num = [0.0] * (3 - len(num)) + [v / den[0] for v in num]
-    values = dict(zip(("b2", "b1", "b0", "a2", "a1", "a0"), num + [v / den[0] for v in den[1:]]))
-    return [values[n] for n in c["coefficients"]]
-
-
 def _write_controller(build, report, rec):
     """controller/recommended.json and the C files, as ``flywheel-bike export`` writes them; and
     controller/front_point.json, the front's point for the requirements, when there is one."""
     ctrl_dir = build / "controller"
-    front = rec.front_controller
+    front = rec.requirements.controller_file() if rec.requirements is not None else None
     if front is not None:
         ctrl_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_text(ctrl_dir / "front_point.json", dumps_json(front) + "\n")
