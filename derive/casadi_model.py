@@ -120,13 +120,15 @@ def rk4_hold_function(h, substeps, name="flywheel_bike_rk4_hold"):
 
     ``substeps`` classical RK4 steps of length ``h / substeps`` of
     :func:`dynamics_function` with the input held constant (zero-order hold),
-    as an SX expression graph.
+    as an SX expression graph.  ``h = None``: the interval is a fourth input,
+    ``x_next = F(x, u, p, h)`` (any real h, also 0 or negative).
     """
     f = dynamics_function()
     x = ca.SX.sym("x", 3)
     u = ca.SX.sym("u")
     p = ca.SX.sym("p", f.size1_in(2))
-    dt = h / substeps
+    hs = ca.SX.sym("h") if h is None else h
+    dt = hs / substeps
     xk = x
     for _ in range(substeps):
         k1 = f(xk, u, p)
@@ -134,4 +136,6 @@ def rk4_hold_function(h, substeps, name="flywheel_bike_rk4_hold"):
         k3 = f(xk + dt / 2 * k2, u, p)
         k4 = f(xk + dt * k3, u, p)
         xk = xk + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    if h is None:
+        return ca.Function(name, [x, u, p, hs], [xk], ["x", "u", "p", "h"], ["x_next"])
     return ca.Function(name, [x, u, p], [xk], ["x", "u", "p"], ["x_next"])

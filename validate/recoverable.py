@@ -50,6 +50,16 @@ needs U = T_e delta_dot), with |alpha| <= 60 deg along the way (the model has
 no ground; the guess is a saturated LQR simulated on the nonlinear model).  A tilt is recoverable if the minimum is below
 (1e-4 deg)^2; bisection on alpha_0 to 0.01 deg.
 
+With a computation delay of d samples (:func:`delayed_physical_limit`) the
+same problem starts with U = 0 over d Ts (a controller starting from rest
+has nothing to apply before its first result; the free motion is RK4 on the
+same model), and after it the input is as free as in the undelayed problem
+(piecewise constant on the shooting intervals, not held for whole samples):
+the least restrictive admissible input after the delay, so the limit bounds
+what any controller with that delay recovers.  With 60 or 150 intervals over
+3 s the limits agree to 1e-4 deg (measured on the paper's nominal vehicle and
+its Case 3), so the interval length does not restrict the input.
+
 References
 ----------
 M. Diehl et al., "Fast direct multiple shooting algorithms for optimal
@@ -77,7 +87,8 @@ from derive.params import ParameterSet, VehicleParameters, load_parameters
 
 from .simulator import ALPHA_BAND_DEG, ClosedLoopSimulator, SuccessRule, residualise_fast_modes
 
-__all__ = ["RecoverableTilt", "PhysicalLimit", "recoverable_tilt", "physical_limit", "RecoveryCase",
+__all__ = ["RecoverableTilt", "PhysicalLimit", "recoverable_tilt", "physical_limit", "delayed_physical_limit",
+           "RecoveryCase",
            "recovery_cases", "ALPHA_BAND_DEG", "TILT_TOLERANCE_DEG", "LinearGate", "linear_gate", "recovered",
            "tail_steps"]
 
@@ -133,6 +144,9 @@ class PhysicalLimit:
     terminal_error : float
         sqrt(alpha(T)^2 + alpha_dot(T)^2) at ``limit_deg``.
     solves : int
+    lead : float
+        U = 0 over the first ``lead`` s (the computation delay), then the
+        N intervals over ``horizon``; 0 for the undelayed limit.
     """
 
     limit_deg: float
@@ -142,6 +156,7 @@ class PhysicalLimit:
     U: tuple
     terminal_error: float
     solves: int
+    lead: float = 0.0
 
 
 def _check_params(params):
@@ -402,9 +417,22 @@ def recoverable_tilt(controller, params=None, sampled=False, Ts=0.01, t_sim=30.0
     return RecoverableTilt(lo, hi, gate, float(t_sim), t_tail, count, bool(sampled))
 
 
+#: RK4 steps of the free drift before the shooting intervals (delay of a few samples).
+LEAD_STEPS = 4
+
+
+def _start(x0, pv, lead):
+    """The state at the first shooting node: x0 after the free motion (U = 0) over ``lead`` s (RK4,
+    :data:`LEAD_STEPS` steps; exactly x0 for lead = 0, backwards for lead < 0); ``lead`` may be symbolic."""
+    return rk4_hold_function(None, LEAD_STEPS, "flywheel_bike_ocp_lead")(x0, 0.0, pv, lead)
+
+
 @functools.lru_cache(maxsize=8)
 def _ocp(horizon, intervals, substeps):
-    """The multiple-shooting NLP (casadi nlpsol, IPOPT), parametrised by [alpha0, p, U_max]."""
+    """The multiple-shooting NLP (casadi nlpsol, IPOPT), parametrised by [alpha0, p, U_max, lead].
+
+    ``lead`` > 0: U = 0 on [0, lead) (:func:`_start`), then the N intervals over ``horizon``.
+    """
     f = dynamics_function()
     npar = f.size1_in(2)
     F = rk4_hold_function(horizon / intervals, substeps, "flywheel_bike_ocp_interval")
@@ -412,9 +440,9 @@ def _ocp(horizon, intervals, substeps):
     # 4-5x faster (measured), and a bisection needs about ten
     X = ca.SX.sym("X", 3, intervals + 1)
     U = ca.SX.sym("U", intervals)
-    par = ca.SX.sym("par", 1 + npar + 1)   # alpha0, p, U_max
-    alpha0, pv, umax = par[0], par[1:1 + npar], par[1 + npar]
-    g = [X[:, 0] - ca.vertcat(alpha0, 0, 0)]
+    par = ca.SX.sym("par", 1 + npar + 2)   # alpha0, p, U_max, lead
+    alpha0, pv, umax, lead = par[0], par[1:1 + npar], par[1 + npar], par[2 + npar]
+    g = [X[:, 0] - _start(ca.vertcat(alpha0, 0, 0), pv, lead)]
     Fm = F.map(intervals)
     g.append(ca.vec(Fm(X[:, :-1], U.T, ca.repmat(pv, 1, intervals)) - X[:, 1:]))
     te = pv[6]  # T_e, DYNAMIC_PARAMETER_NAMES order
@@ -435,16 +463,22 @@ def _ocp(horizon, intervals, substeps):
 
 @functools.lru_cache(maxsize=8)
 def _max_tilt_nlp(horizon, intervals, substeps):
-    """NLP: maximise alpha_0 subject to dynamics, |U| <= U_max, alpha(T) = alpha_dot(T) = 0 (the estimate)."""
+    """NLP: maximise alpha_0 subject to dynamics, |U| <= U_max, alpha(T) = alpha_dot(T) = 0 (the estimate).
+
+    Parameters [p, U_max, lead]; with ``lead`` > 0 the first node is the state after the free drift and
+    the tilt at rest that led there its backward drift (RK4 backwards: the estimate only brackets the
+    bisection).
+    """
     _, _, _, F = _ocp(horizon, intervals, substeps)
     npar = F.size1_in(2)
     X = ca.SX.sym("X", 3, intervals + 1)
     U = ca.SX.sym("U", intervals)
-    par = ca.SX.sym("par", npar + 1)
-    pv, umax = par[:npar], par[npar]
-    g = [X[1:, 0], ca.vec(F.map(intervals)(X[:, :-1], U.T, ca.repmat(pv, 1, intervals)) - X[:, 1:]),
+    par = ca.SX.sym("par", npar + 2)
+    pv, umax, lead = par[:npar], par[npar], par[npar + 1]
+    x0 = _start(X[:, 0], pv, -lead)
+    g = [x0[1:], ca.vec(F.map(intervals)(X[:, :-1], U.T, ca.repmat(pv, 1, intervals)) - X[:, 1:]),
          X[:2, -1], pv[6] * X[2, -1] / umax, U / umax]
-    nlp = {"x": ca.vertcat(ca.vec(X), U), "p": par, "f": -X[0, 0] / DEG, "g": ca.vertcat(*g)}
+    nlp = {"x": ca.vertcat(ca.vec(X), U), "p": par, "f": -x0[0] / DEG, "g": ca.vertcat(*g)}
     solver = ca.nlpsol("flywheel_bike_max_tilt", "ipopt", nlp,
                        {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": 500})
     n_eq = 2 + 3 * intervals + 2
@@ -453,23 +487,23 @@ def _max_tilt_nlp(horizon, intervals, substeps):
     return solver, lbg, ubg
 
 
-def _estimate_limit(params, horizon, intervals, substeps, warm):
+def _estimate_limit(params, horizon, intervals, substeps, warm, lead=0.0):
     solver, lbg, ubg = _max_tilt_nlp(horizon, intervals, substeps)
     nx = 3 * (intervals + 1)
     lbx = np.full(nx + intervals, -np.inf)
     ubx = np.full(nx + intervals, np.inf)
     lbx[0:nx:3], ubx[0:nx:3] = -ALPHA_BOUND, ALPHA_BOUND
-    par = np.concatenate([np.array(params.vector(), float), [params.U_max]])
+    par = np.concatenate([np.array(params.vector(), float), [params.U_max, lead]])
     sol = solver(x0=warm, p=par, lbg=lbg, ubg=ubg, lbx=lbx, ubx=ubx)
     if not solver.stats().get("success", False):
         return None
-    return float(np.asarray(sol["x"]).ravel()[0]) / DEG
+    return -float(sol["f"])
 
 
-def _solve_ocp(alpha0, params, horizon, intervals, substeps, warm=None):
+def _solve_ocp(alpha0, params, horizon, intervals, substeps, warm=None, lead=0.0):
     solver, lbg, ubg, F = _ocp(horizon, intervals, substeps)
     pv = np.array(params.vector(), float)
-    par = np.concatenate([[alpha0], pv, [params.U_max]])
+    par = np.concatenate([[alpha0], pv, [params.U_max, lead]])
     if warm is None:
         # initial guess: a saturated LQR state feedback (linear plant) simulated on the intervals
         import control as ct
@@ -477,7 +511,7 @@ def _solve_ocp(alpha0, params, horizon, intervals, substeps, warm=None):
         gain, _, _ = ct.lqr(plant.A, plant.B, np.diag([100.0, 1.0, 1e-4]), [[1e-3]])
         Ug = np.zeros(intervals)
         Xg = np.zeros((3, intervals + 1))
-        Xg[:, 0] = [alpha0, 0, 0]
+        Xg[:, 0] = np.asarray(_start(np.array([alpha0, 0.0, 0.0]), pv, lead)).ravel()
         for k in range(intervals):
             Ug[k] = float(np.clip(-(gain @ Xg[:, k])[0], -params.U_max, params.U_max))
             Xg[:, k + 1] = np.asarray(F(Xg[:, k], Ug[k], pv)).ravel()
@@ -498,7 +532,7 @@ def _solve_ocp(alpha0, params, horizon, intervals, substeps, warm=None):
 
 
 def physical_limit(params=None, horizon=3.0, intervals=60, substeps=4, lo_deg=0.0, hi_deg=20.0,
-                   tol_deg=TILT_TOLERANCE_DEG, feasibility_tol_deg=1e-4, estimate=True):
+                   tol_deg=TILT_TOLERANCE_DEG, feasibility_tol_deg=1e-4, estimate=True, lead=0.0):
     """``lim = physical_limit(params=None, horizon=3.0, intervals=60)``: largest tilt any |U| <= U_max recovers.
 
     Parameters
@@ -522,6 +556,9 @@ def physical_limit(params=None, horizon=3.0, intervals=60, substeps=4, lo_deg=0.
         unrecoverable tilts 0.02 deg either side of it, start the bisection
         from that bracket (fewer solves; the verdict still rests on the
         feasibility solves alone).
+    lead : float
+        U = 0 over the first ``lead`` s, before the N intervals (the limit
+        with a computation delay: :func:`delayed_physical_limit`).
 
     Returns
     -------
@@ -534,29 +571,32 @@ def physical_limit(params=None, horizon=3.0, intervals=60, substeps=4, lo_deg=0.
         raise InputError(f"horizon: expected a positive time in s but found {horizon!r}")
     if not (0 <= lo_deg < hi_deg):
         raise InputError(f"lo_deg, hi_deg: expected 0 <= lo_deg < hi_deg but found {lo_deg!r}, {hi_deg!r}")
+    if not (isinstance(lead, (int, float)) and math.isfinite(lead) and lead >= 0):
+        raise InputError(f"lead: expected a time >= 0 in s but found {lead!r}")
+    lead = float(lead)
     ftol = feasibility_tol_deg * DEG
     solves = 0
-    err_hi, _, _ = _solve_ocp(hi_deg * DEG, params, horizon, intervals, substeps)
+    err_hi, _, _ = _solve_ocp(hi_deg * DEG, params, horizon, intervals, substeps, lead=lead)
     solves += 1
     if err_hi < ftol:
         raise InputError(f"hi_deg: expected a tilt that cannot be recovered but {hi_deg} deg can; raise hi_deg")
     lo, hi = float(lo_deg), float(hi_deg)
     best_U, best_err, warm = (), 0.0, None
     if lo > 0:
-        err, w, Useq = _solve_ocp(lo * DEG, params, horizon, intervals, substeps)
+        err, w, Useq = _solve_ocp(lo * DEG, params, horizon, intervals, substeps, lead=lead)
         solves += 1
         if err >= ftol:
             raise InputError(f"lo_deg: expected a recoverable tilt but {lo_deg} deg is not")
         best_U, best_err, warm = Useq, err, w
     if estimate:
         # narrow the bracket around the direct maximiser (each end verified by a feasibility solve)
-        _, w_lo, _ = _solve_ocp(max(lo, 0.5) * DEG, params, horizon, intervals, substeps)
-        est = _estimate_limit(params, horizon, intervals, substeps, w_lo)
+        _, w_lo, _ = _solve_ocp(max(lo, 0.5) * DEG, params, horizon, intervals, substeps, lead=lead)
+        est = _estimate_limit(params, horizon, intervals, substeps, w_lo, lead)
         solves += 2
         if est is not None and lo + 4 * tol_deg < est < hi - 4 * tol_deg:
             a_lo, a_hi = est - 2 * tol_deg, est + 2 * tol_deg
-            err_a, w_a, U_a = _solve_ocp(a_lo * DEG, params, horizon, intervals, substeps)
-            err_b, _, _ = _solve_ocp(a_hi * DEG, params, horizon, intervals, substeps, w_a)
+            err_a, w_a, U_a = _solve_ocp(a_lo * DEG, params, horizon, intervals, substeps, lead=lead)
+            err_b, _, _ = _solve_ocp(a_hi * DEG, params, horizon, intervals, substeps, w_a, lead=lead)
             solves += 2
             if err_a < ftol:
                 lo, best_U, best_err, warm = a_lo, U_a, err_a, w_a
@@ -564,9 +604,9 @@ def physical_limit(params=None, horizon=3.0, intervals=60, substeps=4, lo_deg=0.
                     hi = a_hi
     while hi - lo > tol_deg:
         mid = 0.5 * (lo + hi)
-        err, w, Useq = _solve_ocp(mid * DEG, params, horizon, intervals, substeps, warm)
+        err, w, Useq = _solve_ocp(mid * DEG, params, horizon, intervals, substeps, warm, lead=lead)
         if err >= ftol and warm is not None:  # retry cold: a warm start may sit in a poor local minimum
-            err2, w2, U2 = _solve_ocp(mid * DEG, params, horizon, intervals, substeps)
+            err2, w2, U2 = _solve_ocp(mid * DEG, params, horizon, intervals, substeps, lead=lead)
             solves += 1
             if err2 < err:
                 err, w, Useq = err2, w2, U2
@@ -575,7 +615,43 @@ def physical_limit(params=None, horizon=3.0, intervals=60, substeps=4, lo_deg=0.
             lo, best_U, best_err, warm = mid, Useq, err, w
         else:
             hi = mid
-    return PhysicalLimit(lo, hi, float(horizon), intervals, best_U, best_err, solves)
+    return PhysicalLimit(lo, hi, float(horizon), intervals, best_U, best_err, solves, lead)
+
+
+def delayed_physical_limit(params=None, ts=0.01, delay=1, **options):
+    """``lim = delayed_physical_limit(params, ts=0.01, delay=1)``: the physical limit with a computation delay.
+
+    The largest initial tilt from rest that any input recovers when the
+    input is 0 for the first ``delay`` samples (a controller starting from
+    rest with ``delay`` samples of computation delay has nothing to apply
+    before its first result arrives) and any |U| <= U_max after it: the
+    optimal-control problem of :func:`physical_limit` with ``lead = delay *
+    ts``.  After the delay the input is the same free input as in the
+    undelayed limit (piecewise constant on the N shooting intervals, which
+    are not tied to the samples), not one held for whole samples of Ts: the
+    least restrictive admissible input, so the limit bounds what any
+    controller with this delay can recover, sampled at Ts or faster.
+
+    Parameters
+    ----------
+    params : VehicleParameters, optional
+    ts : float
+        Sampling time (s).
+    delay : float
+        Computation delay in samples (>= 0; 0 gives :func:`physical_limit`).
+    **options
+        Passed to :func:`physical_limit` (``horizon``, ``intervals``, ...).
+
+    Returns
+    -------
+    PhysicalLimit
+        ``lead`` = delay * ts.
+    """
+    if not (isinstance(ts, (int, float)) and math.isfinite(ts) and ts > 0):
+        raise InputError(f"ts: expected a positive sampling time in s but found {ts!r}")
+    if not (isinstance(delay, (int, float)) and not isinstance(delay, bool) and math.isfinite(delay) and delay >= 0):
+        raise InputError(f"delay: expected a number of samples >= 0 but found {delay!r}")
+    return physical_limit(params, lead=float(delay) * float(ts), **options)
 
 
 @dataclass(frozen=True)
@@ -592,8 +668,8 @@ class RecoveryCase:
 
 
 @functools.lru_cache(maxsize=64)
-def _cached_limit(params, horizon, intervals):
-    return physical_limit(params, horizon=horizon, intervals=intervals)
+def _cached_limit(params, horizon, intervals, lead=0.0):
+    return physical_limit(params, horizon=horizon, intervals=intervals, lead=lead)
 
 
 def recovery_cases(controller, params=None, sampled=False, t_sim=30.0, horizon=3.0, intervals=60, progress=None,

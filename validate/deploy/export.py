@@ -81,8 +81,9 @@ def export_controller(spec, ts=deploy.DEFAULT_TS, method="tustin", prewarp=None,
     if not np.isfinite(u_max) or u_max <= 0:
         raise InputError(f"U_max must be positive and finite (V) but found {u_max!r}")
     tools = _pil.find_toolchain() if pil else None  # a missing tool fails before any work
-    # a controller file may hold a discrete design ("dt"): it is exported as it is
-    allow_discrete = isinstance(spec, str)
+    # a controller file (a spec or a loaded Controller) may hold a discrete design ("dt"): it is exported as it is
+    from derive.controllers import Controller
+    allow_discrete = isinstance(spec, (str, Controller))
     name, K = deploy.as_controller(spec, allow_discrete=allow_discrete)
     dc = deploy.discretize(K, ts, method, prewarp=prewarp, name=name, allow_discrete=allow_discrete)
     pil_result, given_delay = None, compute_delay

@@ -16,9 +16,14 @@ hold the last d outputs, and saturation commutes with a pure delay,
 sat(v[k - d]) = (sat v)[k - d]).  No anti-windup is modelled (the
 controller state is free, as in :mod:`validate.simulator`).
 
-The physical limit per load case is :func:`validate.recoverable.physical_limit`
-(any input |U| <= U_max, no delay), so the fraction recovered is against the
-best any controller could do without the delay.
+Two physical limits per load case, both by the same optimal-control
+problem: :func:`validate.recoverable.physical_limit` (any input |U| <= U_max
+from t = 0, no delay) and :func:`validate.recoverable.delayed_physical_limit`
+(U = 0 for the first ``delay`` samples, then any |U| <= U_max).  The first
+fraction compares with the best any controller could do without the delay,
+the second with the best any controller with this delay can do.  The ratio
+of the two limits is checked against the first-order ceiling
+exp(-p delay Ts) of :func:`delay_recovery_bound`.
 
 References
 ----------
@@ -28,13 +33,17 @@ section 8.2 (Tustin's rule as the bilinear map z = (1 + s Ts/2)/(1 - s Ts/2)).
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+
 import control as ct
 import numpy as np
 
 from derive.errors import InputError, SystemTypeError
 from derive.params import ParameterSet, load_parameters
 
-__all__ = ["tustin_preimage", "delayed_loop_controller", "sampled_recovery_cases", "delay_recovery_bound"]
+__all__ = ["tustin_preimage", "delayed_loop_controller", "sampled_recovery_cases", "sampled_recovery_case",
+           "delay_recovery_bound", "SampledRecoveryCase"]
 
 
 def delay_recovery_bound(params, ts, delay):
@@ -88,7 +97,72 @@ def tustin_preimage(Kd):
     return ct.ss((2.0 / ts) * A, (2.0 / ts) * B, C, D)
 
 
-def sampled_recovery_cases(Kd, delay=0, params=None, t_sim=30.0, horizon=3.0, intervals=60, progress=None):
+@dataclass(frozen=True)
+class SampledRecoveryCase:
+    """Recoverable tilt of the sampled, delayed loop on one load case against both physical limits.
+
+    ``recoverable``: :class:`validate.recoverable.RecoverableTilt`; ``limit``: the undelayed
+    physical limit; ``delayed_limit``: the one with U = 0 for the first ``delay`` samples
+    (both :class:`validate.recoverable.PhysicalLimit`); ``ceiling``: exp(-p delay Ts)
+    (:func:`delay_recovery_bound`).
+    """
+
+    case: str
+    recoverable: object
+    limit: object
+    delayed_limit: object
+    ceiling: float
+    ts: float
+    delay: int
+
+    @property
+    def fraction(self):
+        """Recovered tilt / the undelayed physical limit."""
+        return self.recoverable.tilt_deg / self.limit.limit_deg if self.limit.limit_deg > 0 else math.nan
+
+    @property
+    def delayed_fraction(self):
+        """Recovered tilt / the physical limit with the delay."""
+        d = self.delayed_limit.limit_deg
+        return self.recoverable.tilt_deg / d if d > 0 else math.nan
+
+    @property
+    def limit_ratio(self):
+        """Delayed limit / undelayed limit (compare with ``ceiling``)."""
+        return self.delayed_limit.limit_deg / self.limit.limit_deg if self.limit.limit_deg > 0 else math.nan
+
+    def to_dict(self):
+        r = self.recoverable
+        return {"recovered_deg": r.tilt_deg, "first_failure_deg": r.first_failure_deg, "linear_gate": r.linear_gate,
+                "physical_limit_deg": self.limit.limit_deg, "delayed_physical_limit_deg": self.delayed_limit.limit_deg,
+                "fraction": self.fraction, "delayed_fraction": self.delayed_fraction,
+                "limit_ratio": self.limit_ratio, "delay_ceiling": self.ceiling}
+
+
+def sampled_recovery_case(Kd, delay, name, params, t_sim=30.0, horizon=3.0, intervals=60, limit=None,
+                          delayed_limit=None, simulator=None):
+    """c = sampled_recovery_case(Kd, delay, name, vehicle): :class:`SampledRecoveryCase` of one load case.
+
+    ``limit``, ``delayed_limit``: the two physical limits when already computed (with the
+    same ``horizon`` and ``intervals``); ``simulator``: a :class:`ClosedLoopSimulator` of
+    the Tustin preimage of z^-d K_d, when already built.
+    """
+    from validate.recoverable import _cached_limit, recoverable_tilt
+    from validate.simulator import ClosedLoopSimulator
+
+    if not isinstance(Kd, ct.StateSpace) or Kd.isctime():
+        raise SystemTypeError("sampled_recovery_case: expected a discrete control.StateSpace")
+    ts = float(Kd.dt)
+    if simulator is None:
+        simulator = ClosedLoopSimulator(tustin_preimage(delayed_loop_controller(Kd, delay)), sampled=True, Ts=ts)
+    rec = recoverable_tilt(simulator.controller, params, sampled=True, Ts=ts, t_sim=t_sim, simulator=simulator)
+    lim = limit or _cached_limit(params, float(horizon), int(intervals))
+    dlim = delayed_limit or (_cached_limit(params, float(horizon), int(intervals), delay * ts) if delay else lim)
+    return SampledRecoveryCase(name, rec, lim, dlim, delay_recovery_bound(params, ts, delay), ts, int(delay))
+
+
+def sampled_recovery_cases(Kd, delay=0, params=None, t_sim=30.0, horizon=3.0, intervals=60, progress=None,
+                           limits=None, delayed_limits=None):
     """cases = sampled_recovery_cases(Kd, delay=1): recoverable tilt of the sampled, delayed loop.
 
     Parameters
@@ -98,27 +172,28 @@ def sampled_recovery_cases(Kd, delay=0, params=None, t_sim=30.0, horizon=3.0, in
     delay : int, 0 or 1
         Computation delay in samples.
     params : ParameterSet, optional
+    limits, delayed_limits : dict, optional
+        Case name -> :class:`validate.recoverable.PhysicalLimit` computed elsewhere (the
+        undelayed and the delayed physical limit).
 
     Returns
     -------
-    tuple of :class:`validate.recoverable.RecoveryCase`
-        ``fraction`` = recovered tilt / physical limit on each load case.
+    tuple of :class:`SampledRecoveryCase`
+        ``fraction`` = recovered tilt / physical limit on each load case,
+        ``delayed_fraction`` = recovered tilt / physical limit with the delay.
     """
-    from validate.recoverable import RecoveryCase, _cached_limit, recoverable_tilt
     from validate.simulator import ClosedLoopSimulator
 
     if params is None:
         params = load_parameters()
     if not isinstance(params, ParameterSet):
         raise SystemTypeError(f"params: expected a ParameterSet but found {type(params).__name__}")
-    L = delayed_loop_controller(Kd, delay)
-    K_eq = tustin_preimage(L)
+    K_eq = tustin_preimage(delayed_loop_controller(Kd, delay))
     sim = ClosedLoopSimulator(K_eq, sampled=True, Ts=float(Kd.dt))
     out = []
     for c in params.cases:
         if progress:
             progress(f"recoverable tilt of the sampled loop ({delay} sample delay): {c.name}")
-        rec = recoverable_tilt(K_eq, c.parameters, sampled=True, Ts=float(Kd.dt), t_sim=t_sim, simulator=sim)
-        lim = _cached_limit(c.parameters, float(horizon), int(intervals))
-        out.append(RecoveryCase(c.name, rec, lim))
+        out.append(sampled_recovery_case(Kd, delay, c.name, c.parameters, t_sim, horizon, intervals,
+                                         (limits or {}).get(c.name), (delayed_limits or {}).get(c.name), sim))
     return tuple(out)

@@ -28,28 +28,19 @@ __all__ = ["FrontSection", "front_section", "front_markers", "front_figure", "fr
 @dataclass(frozen=True)
 class FrontRecommendation:
     """The front's point that meets the requirements (``point``, None if none does), whether every
-    requirement is ``met``, and ``problems``: each requirement that cannot be met, by how much."""
+    requirement is ``met``, and ``problems``: each requirement that cannot be met, by how much;
+    ``requirements``: the :class:`derive.requirements.Requirements` it was judged against."""
 
     point: object
     met: bool
     problems: tuple
-
-    def controller_file(self):
-        """The point's discrete controller K(z) in the controller-file format (with ``dt``), or None."""
-        if self.point is None:
-            return None
-        from derive.controllers import controller_to_dict
-        d = self.point.design
-        return controller_to_dict(d.discrete, name=f"front{d.order}",
-                                  metadata={"why": "sampled-loop front point within ks_max", "ts": d.spec.ts,
-                                            "delay_samples": d.spec.delay})
+    requirements: object = None
 
     def to_dict(self):
-        p = self.point
+        """The verdict: ``met``, ``problems``, ``budget`` of the point (None without one), ``requirements``."""
         return {"met": self.met, "problems": list(self.problems),
-                "budget": None if p is None else p.budget,
-                "worst_case": None if p is None else p.design.worst_case.to_dict(),
-                "controller": self.controller_file()}
+                "budget": None if self.point is None else self.point.budget,
+                "requirements": None if self.requirements is None else self.requirements.to_dict()}
 
 
 def recommend_from_front(front, requirements):
@@ -68,7 +59,7 @@ def recommend_from_front(front, requirements):
         problems.append(f"ks_max = {requirements.ks_max:g} V/rad cannot be met by the order-{front.order} front: its "
                         f"smallest certified ||KS||inf is {low:.1f} V/rad ({low - requirements.ks_max:+.1f}); "
                         f"no controller can go below {front.lower_bounds.ks_nominal:.1f} V/rad")
-        return FrontRecommendation(None, False, tuple(problems))
+        return FrontRecommendation(None, False, tuple(problems), requirements)
     dm = requirements.min_disk_margin
     if dm is not None and pt.disk_margin < dm:
         reach = [p for p in front.points if p.design.certified and p.disk_margin >= dm]
@@ -81,7 +72,7 @@ def recommend_from_front(front, requirements):
             problems.append(f"min_disk_margin = {dm:g} cannot be met by the order-{front.order} front: the best is "
                             f"{best.disk_margin:.4f} ({best.disk_margin - dm:+.4f}) at ||KS||inf = "
                             f"{best.KS_inf:.1f} V/rad")
-    return FrontRecommendation(pt, not problems, tuple(problems))
+    return FrontRecommendation(pt, not problems, tuple(problems), requirements)
 
 
 @dataclass(frozen=True)
@@ -197,13 +188,10 @@ def front_table(section):
     return L
 
 
-def front_json(section, recommendation=None):
-    """JSON-ready dict of the section; ``recommendation`` is its :func:`recommend_from_front` when
-    already computed."""
+def front_json(section):
+    """JSON-ready dict of the section: the front, the other designs on it, the requirements (the verdict
+    against them is the run's recommendation, :mod:`validate.report.recommend`)."""
     out = section.front.to_dict()
     out["others"] = {key: (wc if isinstance(wc, str) else wc.to_dict()) for key, wc in section.others}
     out["requirements"] = section.requirements.to_dict() if section.requirements is not None else None
-    if recommendation is None and section.requirements is not None:
-        recommendation = recommend_from_front(section.front, section.requirements)
-    out["recommendation"] = recommendation.to_dict() if recommendation is not None else None
     return out

@@ -56,7 +56,7 @@ from synth.fixed import fixed_structure_search, plant_optima
 from synth.weights import default_weights, weighted_objective
 
 from validate.closed_loop import analyze_closed_loop
-from validate.recoverable import physical_limit
+from validate.recoverable import delayed_physical_limit, physical_limit
 from validate.deploy import deployment_study, discretize, sampled_closed_loop
 from validate.engine import default_workers, executor
 from validate.parallel import tick, ticks
@@ -179,6 +179,8 @@ class RunReport:
     high_order: str = None   # key of the controller that the reductions start from
     reduction_failures: tuple = ()   # (key, reason) of reductions whose method's assumptions fail
     parameter_set: object = None     # the ParameterSet of the run
+    front_recovery: tuple = ()       # validate.deploy.sampled_recovery.SampledRecoveryCase per load case:
+                                     # the front's point for the requirements in the sampled, delayed loop
 
     @property
     def is_paper(self):
@@ -366,6 +368,9 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
         # the physical limit of each case once (not once per worker process), then the longest
         # searches (highest order) first, so that they do not finish last
         limit_jobs = [(c.name, pool.submit(physical_limit, c.parameters)) for c in parameter_set.cases]
+        req = parameter_set.requirements
+        delayed_jobs = [(c.name, pool.submit(delayed_physical_limit, c.parameters, req.ts, req.delay))
+                        for c in parameter_set.cases] if req.delay else []
         fixed_jobs = {n: pool.submit(fixed_structure_search, parameter_set, order=n, weights=weights, seed=0)
                       for n in sorted(fixed_orders, reverse=True)}
         phys_limits = {name: job.result() for name, job in limit_jobs}
@@ -399,6 +404,8 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
         if ncfmr_job is not None:
             deployment.append(("paper:ncfmr2", ncfmr_job.result()))
         front = front_job.result()
+        front_recovery = _front_recovery(pool, front, parameter_set, phys_limits,
+                                         {name: job.result() for name, job in delayed_jobs} or phys_limits)
     from dataclasses import replace as _replace
     from validate.report.front import front_markers
     front = _replace(front, others=front.others + front_markers(
@@ -411,4 +418,18 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
     return RunReport(parameter_set.source, tuple((c.name, c.parameters) for c in parameter_set.cases), derived,
                      parity, limits, weights, synthesis, fixed, optima, tuple(reductions), tables,
                      tuple(verdicts), limits_deg, tuple(deployment), zhou2_sampled, spans, front,
-                     parameter_set.preset, box, high, tuple(failures), parameter_set)
+                     parameter_set.preset, box, high, tuple(failures), parameter_set, front_recovery)
+
+
+def _front_recovery(pool, section, parameter_set, limits, delayed_limits):
+    """Recoverable tilt of the front's point for the requirements in the sampled, delayed loop, one job
+    per load case (:func:`validate.deploy.sampled_recovery.sampled_recovery_case`); () without a point."""
+    from validate.deploy.sampled_recovery import sampled_recovery_case
+    from validate.report.front import recommend_from_front
+    rec = recommend_from_front(section.front, section.requirements)
+    if rec.point is None:
+        return ()
+    Kd, delay = rec.point.design.discrete, section.requirements.delay
+    jobs = [pool.submit(sampled_recovery_case, Kd, delay, c.name, c.parameters, limit=limits[c.name],
+                        delayed_limit=delayed_limits[c.name]) for c in parameter_set.cases]
+    return tuple(job.result() for job in jobs)

@@ -1,8 +1,22 @@
 """The controller the run recommends for the board, and why.
 
-``rec = recommend(report, requirements=None)`` picks one controller of a
-:class:`validate.report.pipeline.RunReport` by a rule that a reader can
-re-apply from the report's numbers:
+``rec = recommend(report)`` is the sampled loop's Pareto front point that
+meets the parameter file's ``[requirements]``
+(:func:`validate.report.front.recommend_from_front`: within ``ks_max``, the
+smallest certified worst-case ||S||inf over the load box of the loop that
+runs -- ZOH plant, the computation delay, the discrete K(z) -- and at least
+``min_disk_margin``).  That controller is discrete (controller file with
+``dt``); the front's certificate makes its sampled, delayed loop strictly
+stable (|z| < 1) on every load case and over the load box, and the run adds
+its recoverable tilt against both physical limits
+(:func:`validate.deploy.sampled_recovery.sampled_recovery_case`).
+
+When no point of the front meets the requirements (or the run has no
+front), the recommendation falls back to a rule among the continuous
+designs, and ``why`` says which requirement failed and by how much.  The
+rule picks one controller of a
+:class:`validate.report.pipeline.RunReport` that a reader can re-apply from
+the report's numbers:
 
 1. Candidates are the pipeline's own controllers (RH∞ designs, their
    reductions, the fixed-structure designs; not a publication's printed
@@ -17,12 +31,12 @@ re-apply from the report's numbers:
 3. Among those, the lowest order wins; ties go to the largest worst-case
    disk margin over the load cases, then to the name.
 
-Ts and the computation delay come from ``requirements`` (any object or
-mapping with ``ts`` and ``delay``, in s); without it Ts is the ``ts`` of the
-parameter file's ``[requirements]`` table (10 ms, the Arduino loop of
-``flywheel-bike export``, by default) and the delay 0.  ``requirements`` is the hook
-for richer rules (e.g. a Pareto front of effort against robustness): a rule
-that reads more fields of it replaces step 3, steps 1-2 stay.
+Ts and the computation delay of the rule come from ``requirements`` (any
+object or mapping with ``ts`` and ``delay``, in s); without it Ts is the
+``ts`` of the parameter file's ``[requirements]`` table (10 ms, the Arduino
+loop of ``flywheel-bike export``, by default) and the delay 0.  Given
+``requirements`` apply to the rule alone (the front was traced for the
+file's).
 
 References
 ----------
@@ -39,7 +53,7 @@ from derive.controllers import controller_to_dict
 
 from validate.deploy import DEFAULT_TS, discretize, sampled_closed_loop
 
-__all__ = ["Candidate", "Recommendation", "recommend", "RULE", "OWN_ORIGINS"]
+__all__ = ["Candidate", "Recommendation", "recommend", "RULE", "OWN_ORIGINS", "FRONT_RULE"]
 
 #: Origins of the controllers the rule may recommend (the pipeline's own designs).
 OWN_ORIGINS = ("synthesis", "reduced", "fixed")
@@ -47,6 +61,10 @@ OWN_ORIGINS = ("synthesis", "reduced", "fixed")
 RULE = ("lowest order among the pipeline's own controllers that are strictly stable on every load case "
         "and over the load box and whose sampled loop (Tustin, ZOH plant) is stable on every load case; "
         "ties go to the largest worst-case disk margin")
+#: How the front's point is chosen (for report.md and results.json).
+FRONT_RULE = ("the point of the sampled loop's Pareto front (the requirements' order, Ts and delay) with the "
+              "smallest certified worst-case ||S||inf over the load box within ks_max, if it also meets "
+              "min_disk_margin; otherwise the rule among the continuous designs")
 
 
 @dataclass(frozen=True)
@@ -73,8 +91,12 @@ class Candidate:
 class Recommendation:
     """Result of :func:`recommend`.
 
-    ``name`` is None when no candidate passes the rule; then ``why`` says
-    which test each one failed first.
+    ``source`` is "front" when the front's point meets the requirements
+    (``verdict`` and ``sampled`` are None then, the margins are the front's
+    certificate ``requirements.point.design.worst_case``, ``recovery`` its
+    :class:`validate.deploy.sampled_recovery.SampledRecoveryCase` per load
+    case), else "rule".  ``name`` is None when no candidate passes the rule;
+    then ``why`` says which test each one failed first.
     """
 
     name: str | None
@@ -87,10 +109,26 @@ class Recommendation:
     candidates: tuple               # Candidate, in report order
     requirements: object = None     # validate.report.front.FrontRecommendation (the sampled loop's front
                                     # against the file's [requirements]), None without a front
+    source: str = "rule"            # "front" or "rule"
+    recovery: tuple = ()            # SampledRecoveryCase per load case (source "front")
+
+    @property
+    def point(self):
+        """The front's point when it is the recommendation, else None."""
+        return self.requirements.point if self.source == "front" else None
+
+    @property
+    def delay_samples(self):
+        """Whole samples of computation delay the recommended loop was designed and checked for."""
+        return self.point.design.spec.delay if self.point is not None else 0
 
     @property
     def controller(self):
-        """The recommended controller in the controller-file format (a dict), or None."""
+        """The recommended controller in the controller-file format (a dict; discrete with ``dt`` for the
+        front's point), or None."""
+        if self.point is not None:
+            return controller_to_dict(self.point.design.discrete, name=self.name,
+                                      metadata={"why": self.why, "ts": self.ts, "delay_samples": self.delay_samples})
         if self.verdict is None:
             return None
         return controller_to_dict(self.verdict.controller.ss, name=self.name,
@@ -102,9 +140,19 @@ class Recommendation:
                      for c in self.verdict.cases) if self.verdict is not None else ()
 
     def as_dict(self):
+        req = self.requirements
+        front = None if req is None else req.to_dict()
+        if self.point is not None:
+            d = self.point.design
+            return {"name": self.name, "source": self.source, "why": self.why, "rule": self.rule, "ts": self.ts,
+                    "delay_samples": self.delay_samples, "controller": self.controller, "front": front,
+                    "worst_case": d.worst_case.to_dict(),
+                    "sampled": {name: {"spectral_radius": rho, "S_inf": si, "T_inf": ti, "KS_inf": ks}
+                                for name, rho, si, ti, ks in d.cases},
+                    "recovery": {c.case: c.to_dict() for c in self.recovery}}
         return {
-            "name": self.name, "why": self.why, "rule": self.rule, "ts": self.ts,
-            "compute_delay": self.compute_delay, "controller": self.controller,
+            "name": self.name, "source": self.source, "why": self.why, "rule": self.rule, "ts": self.ts,
+            "compute_delay": self.compute_delay, "controller": self.controller, "front": front,
             "margins": {c: {"disk_margin": dm, "gain_margin_low": lo, "gain_margin_high": hi,
                             "phase_margin_deg": pm, "KS_inf": ks} for c, dm, lo, hi, pm, ks in self.margins()},
             "load_box": self.verdict.box.as_dict() if self.verdict is not None else None,
@@ -136,6 +184,9 @@ def recommend(report, requirements=None):
     Recommendation
     """
     ps = report.parameter_set
+    front_verdict = _front_verdict(report) if requirements is None else None
+    if front_verdict is not None and front_verdict.met:
+        return _from_front(report, front_verdict)
     if requirements is None:
         # the file's [requirements] sampling time; its delay (in samples) belongs to the front's design
         file_ts = getattr(getattr(ps, "requirements", None), "ts", None)
@@ -156,7 +207,8 @@ def recommend(report, requirements=None):
         candidates.append(Candidate(v.controller.key, v.controller.order, v.stable_all, box_ok, sampled_ok,
                                     radius, v.worst_disk_margin))
     eligible = [c for c in candidates if c.eligible]
-    front_verdict = _front_verdict(report)
+    failed = ("" if front_verdict is None else
+              "; no point of the sampled loop's front meets the requirements: " + " ".join(front_verdict.problems))
 
     def failure(c):
         return ("unstable on some load case" if not c.stable_all else
@@ -165,7 +217,7 @@ def recommend(report, requirements=None):
 
     if not eligible:
         return Recommendation(None, "no controller passes the rule: "
-                              + "; ".join(f"{c.key}: {failure(c)}" for c in candidates), RULE, ts, delay,
+                              + "; ".join(f"{c.key}: {failure(c)}" for c in candidates) + failed, RULE, ts, delay,
                               None, None, tuple(candidates), front_verdict)
     best = min(eligible, key=lambda c: (c.order, -c.worst_disk_margin, c.key))
     same = [c for c in eligible if c.order == best.order and c is not best]
@@ -178,9 +230,33 @@ def recommend(report, requirements=None):
             f"{c.key} {c.worst_disk_margin:.3g}" for c in same) + ")"
     if lower:
         why += "; the lower-order ones fail: " + ", ".join(f"{c.key} ({failure(c)})" for c in lower)
+    why += failed
     verdict = report.verdict(best.key)
     return Recommendation(best.key, why, RULE, ts, delay, verdict, checks[best.key], tuple(candidates),
                           front_verdict)
+
+
+def _from_front(report, fr):
+    """The front's point as the recommendation (the requirements are met)."""
+    section = report.front
+    req, d = section.requirements, fr.point.design
+    wc = d.worst_case
+    name = f"front:{d.order}"
+    why = (f"{name} is the order-{d.order} point of the sampled loop's Pareto front (Ts = {req.ts:g} s, "
+           f"{req.delay} sample(s) of computation delay, Tustin) with the smallest certified worst-case ||S||inf "
+           f"over the load box within ks_max = {req.ks_max:g} V/rad: ||S||inf {wc.S_inf:.4g} (disk margin "
+           f"{wc.disk_margin:.4g}"
+           + (f" >= {req.min_disk_margin:g}" if req.min_disk_margin is not None else "")
+           + f"), nominal ||KS||inf {wc.KS_inf:.1f} V/rad, ||T||inf {wc.T_inf:.4g}; its sampled loop (ZOH plant, "
+           f"delay, K(z)) is strictly stable on every load case and over the load box (largest |z| "
+           f"{wc.spectral_radius:.6g})")
+    rec = report.front_recovery
+    if rec:
+        worst = min(rec, key=lambda c: c.delayed_fraction)
+        why += (f"; from rest it recovers at least {worst.delayed_fraction:.1%} of the physical limit with the delay "
+                f"and {min(c.fraction for c in rec):.1%} of the undelayed one ({worst.case} the lowest)")
+    return Recommendation(name, why, FRONT_RULE, float(req.ts), float(req.delay * req.ts), None, None, (), fr,
+                          "front", tuple(rec))
 
 
 def _front_verdict(report):

@@ -12,10 +12,12 @@ file can be moved; its layout is versioned by ``schema``
 (claims ledger, Tables 2-4, section 4.3) appear only for the paper's vehicle,
 under ``results.json["paper"]`` and in report.md's paper sections.
 
-The recommended controller (:func:`validate.report.recommend.recommend`)
-opens report.md, is stored in ``results.json["recommended"]`` and in
-``controller/recommended.json``, and its C files are written to
-``controller/`` as ``flywheel-bike export`` writes them.
+The recommended controller (:func:`validate.report.recommend.recommend`: the
+sampled loop's front point that meets the requirements, else the rule among
+the continuous designs) opens report.md, is stored in
+``results.json["recommended"]`` and in ``controller/recommended.json``, and
+its C files are written to ``controller/`` as ``flywheel-bike export``
+writes them.
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ __all__ = ["results_dict", "summary_rows", "summary_header", "render_markdown", 
            "SUMMARY_HEADER", "RESULTS_SCHEMA"]
 
 #: Version of the layout of results.json (README, "results.json").
-RESULTS_SCHEMA = "flywheel-bike.results/2"
+RESULTS_SCHEMA = "flywheel-bike.results/3"
 
 SUMMARY_HEADER = ("controller", "order", "real RHP poles", "stable on all loads (max Re)",
                   "stable on reference plants", "worst-case gamma", "KS_inf nominal (V/rad)",
@@ -158,7 +160,7 @@ def results_dict(report, claims, recommendation=None):
         "reduction_failures": dict(report.reduction_failures),
         "physical_limits_deg": dict(report.physical_limits),
         "controllers": verdicts,
-        "pareto_front": _front_json(report, recommendation),
+        "pareto_front": _front_json(report),
     }
     if report.is_paper:
         out["paper"] = {
@@ -176,11 +178,11 @@ def results_dict(report, claims, recommendation=None):
     return out
 
 
-def _front_json(report, recommendation):
+def _front_json(report):
     if getattr(report, "front", None) is None:
         return None
     from validate.report.front import front_json
-    data = front_json(report.front, recommendation.requirements)
+    data = front_json(report.front)
     data.pop("elapsed", None)                      # results.json carries no timings
     return data
 
@@ -222,7 +224,7 @@ def _figures(report, fig_dir, workers=None, recommendation=None):
         hsv = ("hsv_reductions.png", "Singular values of each reduction of R(s) (method-specific).", None)
     else:
         specs = []
-        if recommendation is not None and recommendation.name is not None:
+        if recommendation is not None and recommendation.verdict is not None:
             specs.append(("fig_recommended_loads.png", f"The recommended controller {recommendation.name} on every "
                           f"load case, initial tilt 2 deg.", loads(recommendation.name), 20.0))
         synth_keys = [v.controller.key for v in report.verdicts if v.controller.origin == "synthesis"]
@@ -263,7 +265,7 @@ def _figures(report, fig_dir, workers=None, recommendation=None):
 
 
 def _requirements_lines(report, rec):
-    """The sampled loop's front against the requirements: the point that meets them, or by how much not."""
+    """Why the sampled loop's front point is not the recommendation: which requirement fails, by how much."""
     r = rec.requirements
     if r is None:
         return []
@@ -271,22 +273,82 @@ def _requirements_lines(report, rec):
     head = (f"Against the requirements (Ts = {req.ts:g} s, {req.delay} sample(s) of computation delay, "
             f"nominal ||KS||inf <= {req.ks_max:g} V/rad"
             + (f", disk margin >= {req.min_disk_margin:g}" if req.min_disk_margin is not None else "")
-            + f", order {req.order}; `[requirements]` of the parameter file or its defaults): ")
-    if r.point is None:
-        return [head + "not met. " + " ".join(r.problems), ""]
-    wc = r.point.design.worst_case
-    text = (f"the order-{req.order} front's point at the budget {r.point.budget:.1f} V/rad, worst-case "
-            f"||S||inf {wc.S_inf:.4g} over the load box (disk margin {wc.disk_margin:.4g}), ||T||inf "
-            f"{wc.T_inf:.4g}, nominal ||KS||inf {wc.KS_inf:.1f} V/rad, largest |z| {wc.spectral_radius:.6g}; "
-            "its discrete controller (with `dt`) is `controller/front_point.json`, exported as it is by "
-            "`flywheel-bike export --controller controller/front_point.json`.")
-    if not r.met:
-        text += " Not every requirement is met: " + " ".join(r.problems)
-    return [head + text, ""]
+            + f", order {req.order}; `[requirements]` of the parameter file or its defaults) the sampled loop's "
+            "front has no point that meets them, so the recommendation is the rule's: ")
+    return [head + " ".join(r.problems), ""]
+
+
+def recovery_rows(recovery):
+    """Rows of the recoverable-tilt table of the sampled, delayed loop (:class:`SampledRecoveryCase` each)."""
+    return [(c.case, _num(c.recoverable.tilt_deg, ".4g"), _num(c.limit.limit_deg, ".4g"),
+             _num(c.delayed_limit.limit_deg, ".4g"), f"{c.fraction:.2%}", f"{c.delayed_fraction:.2%}",
+             _num(c.limit_ratio, ".4f"), _num(c.ceiling, ".4f")) for c in recovery]
+
+
+RECOVERY_HEADER = ("case", "recovered tilt (deg)", "physical limit (deg)", "limit with the delay (deg)",
+                   "of the physical limit", "of the limit with the delay", "limit ratio", "exp(-p d Ts)")
+#: The recoverable-tilt target of the sampled-loop design (its source: the design of the deployed loop).
+RECOVERY_TARGET = 0.95
+
+
+def _front_recommendation_section(report, rec):
+    p = rec.point
+    d, wc = p.design, p.design.worst_case
+    req = report.front.requirements
+    L = [f"**{rec.name}** (order {d.order}, structure {d.structure}; discrete K(z) at Ts = {rec.ts:g} s, designed for "
+         f"{req.delay} sample(s) of computation delay).", "", f"Why: {rec.why}.", "", f"Rule: {rec.rule}.", ""]
+    L += [f"Margins of the loop that runs (ZOH plant, {req.delay} sample(s) of delay, K(z)), certified over the "
+          f"load box ({_box_text(report.load_box)}) on a {wc.box_grid[0]} x {wc.box_grid[1]} grid, the load cases "
+          f"and a local search ({wc.n_points} plants), exact on the worst ones "
+          "(`synth.fixed.sampled.certify_sampled`):", ""]
+    L += [_table(("quantity", "value", "where"),
+                 [("worst-case ||S||inf", _num(wc.S_inf, ".4g"),
+                   f"{wc.S_plant} at {_num(wc.S_frequency, '.4g')} rad/s"),
+                  ("disk margin 1/||S||inf (python-control `disk_margins`)",
+                   f"{_num(wc.disk_margin, '.4g')} ({_num(wc.disk_margin_control, '.4g')})", wc.S_plant),
+                  ("worst-case ||T||inf", _num(wc.T_inf, ".4g"), wc.T_plant),
+                  ("nominal ||KS||inf (V/rad)", _num(wc.KS_inf, ".5g"), f"budget {p.budget:g}"),
+                  ("largest |z| of the closed loop", _num(wc.spectral_radius, ".6g"),
+                   "strictly stable everywhere: " + ("yes" if wc.stable else "**no**"))]), ""]
+    L += [_table(("case", "|z| max", "||S||inf", "||T||inf", "||KS||inf (V/rad)"),
+                 [(name, _num(rho, ".6g"), _num(si, ".4g"), _num(ti, ".4g"), _num(ks, ".5g"))
+                  for name, rho, si, ti, ks in d.cases]), ""]
+    if rec.recovery:
+        worst = min(c.delayed_fraction for c in rec.recovery)
+        low = min(c.fraction for c in rec.recovery)
+        ratios = [c.limit_ratio for c in rec.recovery]
+        L += [f"Recoverable tilt of the saturated nonlinear loop as it runs (K(z) at Ts, {req.delay} sample(s) of "
+              "delay, |U| <= U_max; `validate.deploy.sampled_recovery`). Physical limit: the largest tilt from rest "
+              "that any input |U| <= U_max brings back upright (optimal control, "
+              "`validate.recoverable.physical_limit`). Limit with the delay: the same problem with U = 0 for the "
+              f"first {req.delay} sample(s) -- a controller starting from rest has nothing to apply before its "
+              "first result -- and any input after it, not held for whole samples "
+              "(`validate.recoverable.delayed_physical_limit`): the least restrictive input, so no controller with "
+              "this delay recovers more. exp(-p d Ts), p the unstable pole: the growth of the unstable mode during "
+              "the delay, the first-order ceiling of the limit ratio "
+              "(`validate.deploy.sampled_recovery.delay_recovery_bound`).", ""]
+        L += [_table(RECOVERY_HEADER, recovery_rows(rec.recovery)), ""]
+        L += [f"Design target (the sampled-loop design): >= {RECOVERY_TARGET:.0%} of the physical limit on every "
+              f"load case. Against the limit with the delay: {'met' if worst >= RECOVERY_TARGET else '**not met**'} "
+              f"(lowest {worst:.2%}); against the undelayed limit: "
+              f"{'met' if low >= RECOVERY_TARGET else '**not met**'} (lowest {low:.2%}): with the delay no "
+              f"controller recovers more than the limit ratio ({min(ratios):.4f}..{max(ratios):.4f} here) of the "
+              "undelayed limit.", ""]
+    params = _file_name(report.parameters_source)
+    cmd = (f"flywheel-bike export --controller controller/recommended.json --params {params} "
+           f"--ts {rec.ts:g} --out controller")
+    L += ["The controller file is `controller/recommended.json` (discrete, with `dt`: `export` uses it as it "
+          "is); its C99 code for the board is `controller/flywheel_bike_controller.h` and `.c`. Run in this "
+          "directory (with the parameter file beside it), this command reproduces them:", "", "```", cmd, "```", "",
+          f"`export` checks the sampled loop without the whole-sample delay (its `--compute-delay` is below one "
+          f"sample); the loop with {req.delay} sample(s) of delay is the certificate above.", ""]
+    return L
 
 
 def _recommendation_section(report, rec):
     L = ["## Recommended controller", ""]
+    if rec.point is not None:
+        return L + _front_recommendation_section(report, rec)
     if rec.name is None:
         L += [f"**None.** Rule: {rec.rule}.", "", rec.why, ""] + _requirements_lines(report, rec)
         return L
@@ -421,23 +483,21 @@ def render_markdown(report, claims, figure_list, timings=None, recommendation=No
 
 
 def _write_controller(build, report, rec):
-    """controller/recommended.json and the C files, as ``flywheel-bike export`` writes them; and
-    controller/front_point.json, the front's point for the requirements, when there is one."""
-    ctrl_dir = build / "controller"
-    front = rec.requirements.controller_file() if rec.requirements is not None else None
-    if front is not None:
-        ctrl_dir.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(ctrl_dir / "front_point.json", dumps_json(front) + "\n")
+    """controller/recommended.json and the C files, as ``flywheel-bike export`` writes them (a discrete
+    controller, the front's point, is exported as it is)."""
     if rec.name is None:
         return
     from validate.deploy.export import export_controller
 
+    ctrl_dir = build / "controller"
     ctrl_dir.mkdir(parents=True, exist_ok=True)
-    path = save_controller(ctrl_dir / "recommended.json", rec.verdict.controller.ss,
-                           metadata={"why": rec.why, "ts": rec.ts, "parameters": _file_name(report.parameters_source)},
-                           name=rec.name)
+    K = rec.point.design.discrete if rec.point is not None else rec.verdict.controller.ss
+    meta = {"why": rec.why, "ts": rec.ts, "parameters": _file_name(report.parameters_source)}
+    if rec.point is not None:
+        meta["delay_samples"] = rec.delay_samples
+    path = save_controller(ctrl_dir / "recommended.json", K, metadata=meta, name=rec.name)
     export_controller(load_controller(str(path)), ts=rec.ts, params=report.parameter_set, out=ctrl_dir,
-                      compute_delay=rec.compute_delay)
+                      compute_delay=0.0 if rec.point is not None else rec.compute_delay)
 
 
 def write_run_outputs(report, claims, out_dir, timings=None, recommendation=None):
