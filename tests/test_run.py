@@ -14,6 +14,7 @@ import validate.cli.run_cmd as run_cli
 from derive import linear_plant, load_parameters
 from derive.controllers import controller_from_dict
 from derive.io import OWNER_MARKER
+from derive.lti import is_stable
 from validate.report.claims import CONFIRMED, PARTLY, REFUTED
 from validate.cli import main
 from validate.report.writer import results_dict, write_run_outputs
@@ -177,7 +178,7 @@ def test_assessment_is_deterministic(report):
 def test_paper_preset_keeps_the_whole_claims_ledger(report, claims):
     """The paper's file (preset "vu-nguyen-2021") gives the complete ledger, under results.json["paper"]."""
     data = results_dict(report, tuple(claims.values()))
-    assert data["schema"] == "flywheel-bike.results/2" and data["preset"] == "vu-nguyen-2021"
+    assert data["schema"] == "flywheel-bike.results/3" and data["preset"] == "vu-nguyen-2021"
     assert data["parameters"] == "paper.toml" and "claims" not in data
     verdicts = [c["verdict"] for c in data["paper"]["claims"]]
     # the ledger of the paper's vehicle, claim by claim (eqs. (36)-(40) ... section 4.3)
@@ -188,7 +189,12 @@ def test_paper_preset_keeps_the_whole_claims_ledger(report, claims):
     assert rec["name"] and not rec["name"].startswith("paper:")
     K = controller_from_dict(rec["controller"], rec["name"]).ss
     for case in load_parameters().cases:
-        assert _closed_loop_max_real(linear_plant(case.parameters).ss, K) < 0, case.name
+        if rec["source"] == "front":   # discrete: the sampled, delayed loop
+            L = ct.feedback(ct.series(K, _delayed_zoh_plant(linear_plant(case.parameters).ss, rec["ts"],
+                                                            rec["delay_samples"])), 1)
+            assert is_stable(np.asarray(L.A), rec["ts"]), case.name
+        else:
+            assert _closed_loop_max_real(linear_plant(case.parameters).ss, K) < 0, case.name
 
 
 def _delayed_zoh_plant(G, ts, delay):
@@ -199,24 +205,46 @@ def _delayed_zoh_plant(G, ts, delay):
     return Gd
 
 
-def test_recommendation_states_the_requirements_verdict(report, claims):
-    """The sampled loop's front against [requirements]: a point within ks_max whose discrete loop (ZOH plant,
-    the delay, K(z) as exported) is strictly stable on every load case, checked without the project's code."""
+def test_recommendation_is_the_front_point_that_meets_the_requirements(report, claims):
+    """The recommendation is the sampled loop's front point within ks_max (one verdict in results.json): a
+    discrete K(z) whose loop (ZOH plant, the delay, K(z) as exported) is strictly stable on every load case
+    and on a 21 x 21 grid of the load box (derive.lti.is_stable on python-control's loop, not the
+    certificate), and whose nonlinear loop recovers 95 % of the physical limit with the delay."""
+    from derive.loadbox import load_box_of
     data = results_dict(report, tuple(claims.values()))
-    req = data["pareto_front"]["recommendation"]
-    assert req is not None and set(req) >= {"met", "problems", "budget", "worst_case", "controller"}
+    rec = data["recommended"]
+    assert "recommendation" not in data["pareto_front"]
     spec = report.front.requirements
-    if req["controller"] is None:
-        assert not req["met"] and req["problems"]
-        return
-    wc = req["worst_case"]
-    assert wc["KS_inf"] <= spec.ks_max * (1 + 1e-6)
-    Kd = controller_from_dict(req["controller"], "front point").ss
-    assert Kd.dt == pytest.approx(spec.ts)
-    for case in load_parameters().cases:
-        Gd = _delayed_zoh_plant(linear_plant(case.parameters).ss, spec.ts, spec.delay)
-        L = ct.feedback(ct.series(Kd, Gd), 1)
-        assert np.max(np.abs(L.poles())) < 1, case.name
+    assert rec["front"]["requirements"] == spec.to_dict()
+    assert rec["source"] == "front" and rec["front"]["met"] and not rec["front"]["problems"]
+    assert rec["worst_case"]["KS_inf"] <= spec.ks_max * (1 + 1e-6)
+    assert rec["name"] == f"front:{spec.order}" and f"ks_max = {spec.ks_max:g} V/rad" in rec["why"]
+    Kd = controller_from_dict(rec["controller"], "front point").ss
+    assert Kd.dt == pytest.approx(spec.ts) and Kd.nstates == spec.order
+    ps = load_parameters()
+    box = load_box_of(ps)
+    plants = [linear_plant(c.parameters).ss for c in ps.cases]
+    plants += [linear_plant(box.parameters(ps.nominal, m, h)).ss for m, h in box.grid(21, 21)]
+    for G in plants:
+        L = ct.feedback(ct.series(Kd, _delayed_zoh_plant(G, spec.ts, spec.delay)), 1)
+        assert is_stable(np.asarray(L.A), spec.ts)
+    recovery = rec["recovery"]
+    assert set(recovery) == {c.name for c in ps.cases}
+    for name, r in recovery.items():
+        assert r["delayed_fraction"] == pytest.approx(r["recovered_deg"] / r["delayed_physical_limit_deg"])
+        assert r["delayed_fraction"] >= 0.95, name
+        assert r["delayed_physical_limit_deg"] < r["physical_limit_deg"] == data["physical_limits_deg"][name]
+
+
+def test_report_starts_with_the_front_point(report, claims):
+    from validate.report.writer import render_markdown
+    md = render_markdown(report, tuple(claims.values()), [])
+    head = md.split("## Controllers side by side")[0]
+    assert f"**front:{report.front.requirements.order}**" in head
+    for words in ("worst-case ||S||inf", "disk margin", "nominal ||KS||inf", "worst-case ||T||inf",
+                  "limit with the delay (deg)", "exp(-p d Ts)",
+                  "flywheel-bike export --controller controller/recommended.json --params paper.toml --ts 0.01"):
+        assert words in head, words
 
 
 def test_report_names_its_systems_explicitly(report, claims):

@@ -413,6 +413,42 @@ def test_delayed_loop_recovers_95_percent_of_the_physical_limit(recovery_d1):
 
 
 @pytest.mark.slow
+def test_delayed_loop_recovers_95_percent_of_the_delayed_physical_limit(recovery_d1):
+    # the bar of the sampled-loop design, against what any input can do with the same delay
+    fractions = [r.delayed_fraction for r in recovery_d1]
+    assert min(fractions) >= 0.95, fractions
+
+
+@pytest.mark.slow
+def test_delayed_physical_limit_bounds_the_delayed_loop(recovery_d1):
+    """No controller with the delay recovers more than the delayed limit: the recovered tilt stays below
+    the smallest tilt the delayed optimal-control problem could not bring back."""
+    for r in recovery_d1:
+        assert r.delayed_limit.lead == pytest.approx(TS) and r.limit.lead == 0.0
+        assert r.recoverable.tilt_deg < r.delayed_limit.infeasible_deg, r.case
+        assert r.delayed_limit.limit_deg < r.limit.limit_deg, r.case
+
+
+@pytest.mark.slow
+def test_delay_ceiling_matches_the_delayed_physical_limit(ps, recovery_d1):
+    """exp(-p Ts) (unstable-mode growth during the empty sample, first order in the tilt) against the ratio
+    of the two optimal-control limits: each limit is bracketed to 0.01 deg, and sin(alpha) = alpha to
+    alpha^2/6 < 1e-3 at 4-5 deg."""
+    from validate.recoverable import TILT_TOLERANCE_DEG
+    for c, r in zip(ps.cases, recovery_d1):
+        tol = TILT_TOLERANCE_DEG * (1 + r.limit_ratio) / r.limit.limit_deg + 1e-3
+        assert r.limit_ratio == pytest.approx(r.ceiling, abs=tol), (c.name, r.limit_ratio, r.ceiling)
+
+
+def test_delayed_physical_limit_input_checks():
+    from validate.recoverable import delayed_physical_limit
+    with pytest.raises(InputError, match=r"ts: expected a positive sampling time in s but found -0.01"):
+        delayed_physical_limit(None, -0.01, 1)
+    with pytest.raises(InputError, match=r"delay: expected a number of samples >= 0 but found -1"):
+        delayed_physical_limit(None, 0.01, -1)
+
+
+@pytest.mark.slow
 def test_recommendation_follows_the_requirements(front_d1):
     from derive.requirements import Requirements
     from validate.report.front import recommend_from_front

@@ -16,11 +16,12 @@ import validate.cli.run_cmd as run_cli
 from derive import linear_plant, load_parameters
 from derive.controllers import controller_from_dict
 from derive.loadbox import load_box_of
+from derive.lti import is_stable
 from validate.cli import main
 from validate.report.claims import evaluate_claims
 from validate.report.pipeline import OWN_REDUCTIONS, run_pipeline
 from validate.report.recommend import recommend
-from validate.report.writer import RESULTS_SCHEMA, write_run_outputs
+from validate.report.writer import RESULTS_SCHEMA, _recommendation_section, write_run_outputs
 
 pytestmark = pytest.mark.slow
 
@@ -96,30 +97,49 @@ def test_every_controller_was_designed_or_reduced_for_this_vehicle(report, resul
     assert {v.controller.order for v in report.verdicts if v.controller.origin == "reduced"} == {2, 3, 4, 5}
 
 
+def _delayed_loop(G, Kd, delay):
+    """U = K(z)(r - alpha) on the ZOH plant with ``delay`` samples of delay, from python-control only."""
+    Gd = ct.c2d(G, Kd.dt, "zoh")
+    for _ in range(delay):
+        Gd = ct.series(ct.ss([[0.0]], [[1.0]], [[1.0]], [[0.0]], Kd.dt), Gd)
+    return ct.feedback(ct.series(Kd, Gd), 1)
+
+
 def test_recommended_controller_is_strictly_stable_everywhere(params, results):
+    """The front's point: its sampled, delayed loop strictly stable on every load case and over the box,
+    re-checked with derive.lti.is_stable on python-control's loop (not the front's certificate)."""
     rec = results["recommended"]
-    assert rec["name"] and rec["why"]
-    K = controller_from_dict(rec["controller"], rec["name"]).ss
-    for case in params.cases:
-        assert np.max(np.linalg.eigvals(_acl(linear_plant(case.parameters).ss, K)).real) < 0, case.name
+    assert rec["name"] == "front:2" and rec["source"] == "front" and rec["why"]
+    Kd = controller_from_dict(rec["controller"], rec["name"]).ss
+    assert Kd.dt == rec["ts"] == 0.01 and rec["delay_samples"] == 1
     box = load_box_of(params)
     assert results["load_box"]["load_mass_kg"] == list(box.load_mass)
-    worst = max(np.max(np.linalg.eigvals(_acl(linear_plant(box.parameters(params.nominal, m, h)).ss, K)).real)
-                for m, h in box.grid(21, 21))
-    assert worst < 0
-    assert rec["load_box"]["robustly_stable"] and rec["load_box"]["worst_max_real_pole"] < 0
-    # the sampled loop at the recommendation's Ts: ZOH plant, Tustin controller (control.c2d)
-    ts = rec["ts"]
-    Kd = ct.c2d(K, ts, "tustin")
     for case in params.cases:
-        Gd = ct.c2d(linear_plant(case.parameters).ss, ts, "zoh")
-        radius = np.max(np.abs(np.linalg.eigvals(_acl(Gd, Kd))))
-        assert radius < 1, case.name
+        L = _delayed_loop(linear_plant(case.parameters).ss, Kd, 1)
+        assert is_stable(np.asarray(L.A), Kd.dt), case.name
+        radius = np.max(np.abs(np.linalg.eigvals(np.asarray(L.A))))
         assert radius == pytest.approx(rec["sampled"][case.name]["spectral_radius"], rel=1e-6)
+    for m, h in box.grid(21, 21):
+        L = _delayed_loop(linear_plant(box.parameters(params.nominal, m, h)).ss, Kd, 1)
+        assert is_stable(np.asarray(L.A), Kd.dt), (m, h)
+    assert rec["worst_case"]["stable"] and rec["worst_case"]["KS_inf"] <= 3000.0 * (1 + 1e-6)
 
 
-def test_recommendation_follows_the_rule(report, results):
-    rec = results["recommended"]
+def test_recommended_controller_recovers_the_delayed_limit(params, results):
+    rec = results["recommended"]["recovery"]
+    assert set(rec) == {c.name for c in params.cases}
+    for name, r in rec.items():
+        assert r["linear_gate"] == "stable"
+        assert r["delayed_fraction"] >= 0.95, name
+        assert r["recovered_deg"] <= r["delayed_physical_limit_deg"] + 0.01, name
+        assert r["fraction"] == pytest.approx(r["recovered_deg"] / r["physical_limit_deg"])
+        assert r["limit_ratio"] == pytest.approx(r["delay_ceiling"], abs=0.005), name
+
+
+def test_rule_among_the_continuous_designs(report):
+    rule = recommend(report, {"ts": 0.01})      # given requirements: the rule alone
+    assert rule.source == "rule"
+    rec = rule.as_dict()
     cands = rec["candidates"]
     eligible = [c for c in cands if c["eligible"]]
     best = min(eligible, key=lambda c: (c["order"], -c["worst_disk_margin"], c["key"]))
@@ -128,6 +148,25 @@ def test_recommendation_follows_the_rule(report, results):
         v = report.verdict(c["key"])
         assert v.stable_all and v.box.robustly_stable
         assert c["worst_disk_margin"] == pytest.approx(min(x.disk_margin for x in v.cases))
+    K = controller_from_dict(rec["controller"], rec["name"]).ss
+    assert K.isctime()
+    for case in report.parameter_set.cases:
+        assert np.max(np.linalg.eigvals(_acl(linear_plant(case.parameters).ss, K)).real) < 0, case.name
+
+
+def test_recommendation_falls_back_when_the_front_misses_a_requirement(report):
+    """ks_max below the front's smallest effort: the rule's continuous design, and why says by how much."""
+    from dataclasses import replace
+
+    from derive.requirements import Requirements
+    strict = replace(report, front=replace(report.front, requirements=Requirements(ks_max=100.0)))
+    rec = recommend(strict)
+    assert rec.source == "rule" and rec.name == recommend(report, {"ts": 0.01}).name
+    assert "no point of the sampled loop's front meets the requirements: ks_max = 100 V/rad cannot be met" in rec.why
+    d = rec.as_dict()
+    assert d["front"]["met"] is False and d["front"]["budget"] is None
+    text = "\n".join(_recommendation_section(strict, rec))
+    assert "the recommendation is the rule's: ks_max = 100 V/rad cannot be met" in text
 
 
 def test_recommendation_without_a_passing_controller(report):
@@ -158,8 +197,7 @@ def test_results_json_is_portable_and_versioned(results):
 def test_c_files_are_what_export_writes(out_dir, tmp_path, capsys):
     ctrl = out_dir / "controller"
     names = sorted(p.name for p in ctrl.iterdir())
-    assert [n for n in names if n != "front_point.json"] == ["flywheel_bike_controller.c",
-                                                             "flywheel_bike_controller.h", "recommended.json"]
+    assert names == ["flywheel_bike_controller.c", "flywheel_bike_controller.h", "recommended.json"]
     md = (out_dir / "report.md").read_text()
     assert md.startswith("# flywheel-bike report") and "## Recommended controller" in md.split("## Controllers")[0]
     assert "flywheel-bike export --controller controller/recommended.json --params small_vehicle.toml" in md

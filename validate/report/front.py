@@ -169,8 +169,9 @@ def front_table(section):
                 f"{r.min_disk_margin if r.min_disk_margin is not None else 'none'}, order {r.order}. ")
         if rec.point is not None:
             w = rec.point.design.worst_case
-            head += (f"Recommended: the point at budget {rec.point.budget:.0f} V/rad (||KS||inf {w.KS_inf:.1f}, "
-                     f"worst ||S||inf {w.S_inf:.4f}, disk margin {w.disk_margin:.4f}).")
+            head += (f"The point for them (the recommendation when every requirement is met): budget "
+                     f"{rec.point.budget:.0f} V/rad (||KS||inf {w.KS_inf:.1f}, worst ||S||inf {w.S_inf:.4f}, "
+                     f"disk margin {w.disk_margin:.4f}).")
         L += ["", head] + [f"- not met: {p}" for p in rec.problems]
     L += ["", "Lower bounds of the sampled, delayed loop (any controller):", "",
           "| case | ||KS||inf >= 1/|G_s(p_d)| [V/rad] | ||T||inf >= p_d^(d+1) | ||S||inf >= |", "|---|---|---|---|"]
