@@ -423,11 +423,12 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
 
 def _front_recovery(pool, section, parameter_set, limits, delayed_limits):
     """Recoverable tilt of the front's point for the requirements in the sampled, delayed loop, one job
-    per load case (:func:`validate.deploy.sampled_recovery.sampled_recovery_case`); () without a point."""
+    per load case (:func:`validate.deploy.sampled_recovery.sampled_recovery_case`); () when no point meets
+    the requirements (the recommendation is then a continuous design)."""
     from validate.deploy.sampled_recovery import sampled_recovery_case
     from validate.report.front import recommend_from_front
     rec = recommend_from_front(section.front, section.requirements)
-    if rec.point is None:
+    if rec.point is None or not rec.met:
         return ()
     Kd, delay = rec.point.design.discrete, section.requirements.delay
     jobs = [pool.submit(sampled_recovery_case, Kd, delay, c.name, c.parameters, limit=limits[c.name],

@@ -254,7 +254,7 @@ def _from_front(report, fr):
     if rec:
         worst = min(rec, key=lambda c: c.delayed_fraction)
         why += (f"; from rest it recovers at least {worst.delayed_fraction:.1%} of the physical limit with the delay "
-                f"and {min(c.fraction for c in rec):.1%} of the undelayed one ({worst.case} the lowest)")
+                f"({worst.case} the lowest) and {min(c.fraction for c in rec):.1%} of the undelayed one")
     return Recommendation(name, why, FRONT_RULE, float(req.ts), float(req.delay * req.ts), None, None, (), fr,
                           "front", tuple(rec))
 
