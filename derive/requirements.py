@@ -34,8 +34,9 @@ Control Systems Magazine 40(5), 2020, 78-95.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+
+from .checks import is_finite_real
 
 __all__ = ["Requirements", "DEFAULTS", "requirements_from_dict", "REQUIREMENT_KEYS"]
 
@@ -59,8 +60,18 @@ class Requirements:
 DEFAULTS = Requirements()
 
 
-def _number(v):
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+def _whole(allowed):
+    return lambda v: not isinstance(v, bool) and isinstance(v, int) and v in allowed
+
+
+#: key -> (accepts, expected, conversion)
+_CHECKS = {
+    "ts": (lambda v: is_finite_real(v) and v > 0, "a positive sampling time in s", float),
+    "delay": (_whole((0, 1)), "0 or 1 whole samples of computation delay", int),
+    "ks_max": (lambda v: is_finite_real(v) and v > 0, "a positive budget on ||KS||inf in V/rad", float),
+    "min_disk_margin": (lambda v: is_finite_real(v) and 0 < v < 1, "a disk margin 1/||S||inf in (0, 1)", float),
+    "order": (_whole((1, 2, 3)), "a controller order 1, 2 or 3", int),
+}
 
 
 def requirements_from_dict(data, where="requirements"):
@@ -75,37 +86,14 @@ def requirements_from_dict(data, where="requirements"):
         if key not in REQUIREMENT_KEYS:
             problems.append(f"{where}.{key}: unknown key; expected one of {', '.join(REQUIREMENT_KEYS)}")
     values = DEFAULTS.to_dict()
-    if "ts" in data:
-        v = data["ts"]
-        if not _number(v) or v <= 0:
-            problems.append(f"{where}.ts: expected a positive sampling time in s but found {v!r}")
+    for key, (accepts, expected, convert) in _CHECKS.items():
+        if key not in data:
+            continue
+        v = data[key]
+        if accepts(v):
+            values[key] = convert(v)
         else:
-            values["ts"] = float(v)
-    if "delay" in data:
-        v = data["delay"]
-        if isinstance(v, bool) or not isinstance(v, int) or v not in (0, 1):
-            problems.append(f"{where}.delay: expected 0 or 1 whole samples of computation delay but found {v!r}")
-        else:
-            values["delay"] = int(v)
-    if "ks_max" in data:
-        v = data["ks_max"]
-        if not _number(v) or v <= 0:
-            problems.append(f"{where}.ks_max: expected a positive budget on ||KS||inf in V/rad but found {v!r}")
-        else:
-            values["ks_max"] = float(v)
-    if "min_disk_margin" in data:
-        v = data["min_disk_margin"]
-        if not _number(v) or not 0 < v < 1:
-            problems.append(f"{where}.min_disk_margin: expected a disk margin 1/||S||inf in (0, 1) but "
-                            f"found {v!r}")
-        else:
-            values["min_disk_margin"] = float(v)
-    if "order" in data:
-        v = data["order"]
-        if isinstance(v, bool) or not isinstance(v, int) or v not in (1, 2, 3):
-            problems.append(f"{where}.order: expected a controller order 1, 2 or 3 but found {v!r}")
-        else:
-            values["order"] = int(v)
+            problems.append(f"{where}.{key}: expected {expected} but found {v!r}")
     if problems:
         return None, problems
     return Requirements(**values), problems

@@ -44,6 +44,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import ndtr, ndtri
 
+from .checks import is_finite_real
+
 __all__ = ["ParameterTolerance", "Tolerances", "NO_TOLERANCES", "tolerances_from_dict", "Draw", "draw_samples",
            "SENSOR_KEYS", "TRUNCATION_SIGMAS"]
 
@@ -142,10 +144,6 @@ class Tolerances:
 NO_TOLERANCES = Tolerances()
 
 
-def _num(v):
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
 def _spread(key, value, where, relative):
     """(ParameterTolerance or None, problems) for a parameter or the bias."""
     what = "relative half-width" if relative else "half-width in deg"
@@ -165,7 +163,7 @@ def _spread(key, value, where, relative):
                       f"{type(value).__name__} {value!r}"]
     else:
         dist, width, wname, problems = "uniform", value, where, []
-    if not _num(width):
+    if not is_finite_real(width):
         return None, problems + [f"{wname}: expected a finite number but found {width!r}"]
     limit = limit_u if dist == "uniform" else limit_n
     if width < 0 or width >= limit:
@@ -211,7 +209,7 @@ def tolerances_from_dict(table, parameter_names, where="tolerance"):
             problems.append(f"{w}: unknown key; expected a parameter ({', '.join(parameter_names)}) or one of "
                             f"{', '.join(SENSOR_KEYS)}")
     noise = table.get("sensor_noise_deg", 0.0)
-    if not _num(noise) or noise < 0:
+    if not is_finite_real(noise) or noise < 0:
         problems.append(f"{where}.sensor_noise_deg: expected a finite number >= 0 (rms, deg) but found {noise!r}")
         noise = 0.0
     bias = None
@@ -219,9 +217,9 @@ def tolerances_from_dict(table, parameter_names, where="tolerance"):
         bias, p = _spread("sensor_bias_deg", table["sensor_bias_deg"], f"{where}.sensor_bias_deg", relative=False)
         problems += p
     delay = table.get("delay", 0.0)
-    if _num(delay):
+    if is_finite_real(delay):
         lo = hi = delay
-    elif (isinstance(delay, list) and len(delay) == 2 and all(_num(d) for d in delay)):
+    elif (isinstance(delay, list) and len(delay) == 2 and all(is_finite_real(d) for d in delay)):
         lo, hi = delay
     else:
         problems.append(f"{where}.delay: expected a delay in s or a range [lo, hi] of two numbers but found {delay!r}")

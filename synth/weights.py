@@ -68,6 +68,7 @@ from dataclasses import dataclass, field
 import control as ct
 import numpy as np
 
+from derive.checks import positive_number
 from derive.errors import AssumptionError, InputError, SystemTypeError
 from derive.linearize import linear_plant
 from derive.lti import as_siso, closed_loop_matrix, closed_loop_system
@@ -173,13 +174,7 @@ def _lead_lag(k, w_zero, w_pole):
 
 
 def _positive(name, value):
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"weight knob {name}: expected a positive number but found {value!r}") from None
-    if not math.isfinite(v) or v <= 0:
-        raise InputError(f"weight knob {name}: expected a positive finite number but found {value!r}")
-    return v
+    return positive_number(value, f"weight knob {name}")
 
 
 def multiplicative_spread(plants, omega=FREQUENCY_GRID):

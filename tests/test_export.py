@@ -128,7 +128,7 @@ def test_continuous_design_that_is_unstable_says_no_sampling_time_helps(params):
 
 @pytest.mark.parametrize("ts", [0.0, -0.01, math.nan, math.inf, "abc", None])
 def test_bad_sampling_time_is_rejected(ncfmr2, ts):
-    with pytest.raises(InputError, match="sampling time Ts must be"):
+    with pytest.raises(InputError, match="sampling time Ts: expected a positive finite number of seconds but found "):
         deploy.discretize(ncfmr2, ts)
 
 
@@ -256,7 +256,7 @@ def test_conditioning_needs_minimum_phase_and_observer_stabilises_saturated_dyna
         deploy.sos_realization(deploy.discretize(nmp, TS), anti_windup="conditioning")
     with pytest.raises(InputError, match="unknown anti-windup scheme 'clamp'"):
         deploy.sos_realization(dc, anti_windup="clamp")
-    with pytest.raises(InputError, match="U_max must be positive and finite"):
+    with pytest.raises(InputError, match=r"U_max: expected a positive finite number of volts but found -1\.0"):
         deploy.sos_realization(dc, u_max=-1.0)
 
 
@@ -393,14 +393,14 @@ def test_cli_export_human_output(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--ts", "0"], "sampling time Ts must be positive and finite"),
-    (["--ts", "-0.01"], "sampling time Ts must be positive and finite"),
-    (["--ts", "nan"], "sampling time Ts must be positive and finite"),
-    (["--ts", "inf"], "sampling time Ts must be positive and finite"),
+    (["--ts", "0"], r"sampling time Ts: expected a positive finite number of seconds but found 0\.0"),
+    (["--ts", "-0.01"], r"sampling time Ts: expected a positive finite number of seconds but found -0\.01"),
+    (["--ts", "nan"], r"sampling time Ts: expected a positive finite number of seconds but found nan"),
+    (["--ts", "inf"], r"sampling time Ts: expected a positive finite number of seconds but found inf"),
     (["--ts", "ten"], r"--ts \(sampling time in s\) must be a number but found 'ten'"),
     (["--method", "euler"], r"unknown discretisation method 'euler'; expected one of \['tustin', 'zoh'\]"),
     (["--anti-windup", "clamp"], "unknown anti-windup scheme 'clamp'"),
-    (["--u-max", "0"], r"U_max must be positive and finite \(V\) but found 0.0"),
+    (["--u-max", "0"], r"U_max: expected a positive finite number of volts but found 0\.0"),
     (["--method", "zoh", "--prewarp", "150"], "prewarping applies to the Tustin method only"),
     (["--prewarp", "1000"], r"prewarp frequency must lie in \(0, pi/Ts\)"),
     (["--controller", "paper:nope"], "unknown paper controller 'nope'"),
@@ -455,7 +455,7 @@ def test_cli_export_simulate_reports_continuous_and_sampled_side_by_side(tmp_pat
 
 def test_cli_export_bad_simulate_exit_2(tmp_path, capsys):
     assert main(["export", "--controller", "paper:ncfmr2", "--out", str(tmp_path / "o"), "--simulate", "0"]) == 2
-    assert "--simulate must be a positive number of seconds but found 0.0" in capsys.readouterr().err
+    assert "--simulate: expected a positive finite number of seconds but found '0'" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
 
 

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
+from derive.checks import positive_number
 from derive.errors import ControllerSpecError, InputError, SystemTypeError
 from derive.linearize import linear_plant
 from derive.lti import as_siso, classify_poles, closed_loop_matrix, closed_loop_system, hinf_norm
@@ -114,13 +115,7 @@ def as_controller(controller, name=None, allow_discrete=False):
 
 def check_ts(ts):
     """``ts = check_ts(ts)``: the sampling time as a positive finite float, else :class:`InputError`."""
-    try:
-        value = float(ts)
-    except (TypeError, ValueError):
-        raise InputError(f"sampling time Ts must be a number of seconds but found {ts!r}") from None
-    if not math.isfinite(value) or value <= 0.0:
-        raise InputError(f"sampling time Ts must be positive and finite (s) but found {value!r}")
-    return value
+    return positive_number(ts, "sampling time Ts", "seconds")
 
 
 def _check_method(method):

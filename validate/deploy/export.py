@@ -33,6 +33,7 @@ import warnings
 
 import numpy as np
 
+from derive.checks import positive_number
 from derive.errors import InputError
 from derive.params import load_parameters
 
@@ -68,18 +69,14 @@ def export_controller(spec, ts=deploy.DEFAULT_TS, method="tustin", prewarp=None,
     ts = deploy.check_ts(ts)
     simulation = None
     if simulate is not None:
-        simulate = number_arg(simulate, "--simulate (s)")
-        if not np.isfinite(simulate) or simulate <= 0:
-            raise InputError(f"--simulate must be a positive number of seconds but found {simulate!r}")
+        simulate = positive_number(simulate, "--simulate", "seconds")
     if method not in deploy.METHODS:
         raise InputError(f"unknown discretisation method {method!r}; expected one of {list(deploy.METHODS)}")
     if anti_windup not in deploy.ANTI_WINDUP:
         raise InputError(f"unknown anti-windup scheme {anti_windup!r}; expected one of "
                          f"{list(deploy.ANTI_WINDUP)}")
     params = params if params is not None else load_parameters()
-    u_max = params.nominal.U_max if u_max is None else u_max
-    if not np.isfinite(u_max) or u_max <= 0:
-        raise InputError(f"U_max must be positive and finite (V) but found {u_max!r}")
+    u_max = positive_number(params.nominal.U_max if u_max is None else u_max, "U_max", "volts")
     tools = _pil.find_toolchain() if pil else None  # a missing tool fails before any work
     # a controller file (a spec or a loaded Controller) may hold a discrete design ("dt"): it is exported as it is
     from derive.controllers import Controller

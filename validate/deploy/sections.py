@@ -45,6 +45,7 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
+from derive.checks import positive_number
 from derive.errors import InputError, SystemTypeError
 from derive.lti import evalfr
 
@@ -286,12 +287,7 @@ def sos_realization(dc, u_max=15.0, anti_windup="none"):
     """
     if not isinstance(dc, DiscreteController):
         raise SystemTypeError(f"expected a DiscreteController but found {type(dc).__name__}")
-    try:
-        u_max = float(u_max)
-    except (TypeError, ValueError):
-        raise InputError(f"U_max must be a number of volts but found {u_max!r}") from None
-    if not math.isfinite(u_max) or u_max <= 0:
-        raise InputError(f"U_max must be positive and finite (V) but found {u_max!r}")
+    u_max = positive_number(u_max, "U_max", "volts")
     if anti_windup not in ANTI_WINDUP:
         raise InputError(f"unknown anti-windup scheme {anti_windup!r}; expected one of {list(ANTI_WINDUP)}")
     Kd = dc.discrete
