@@ -21,36 +21,19 @@ Every public function and record is also available here (``synth.synthesize``,
 ``synth.fixed_structure_search``, ``synth.default_weights``...), imported on first use.
 """
 
-import importlib as _importlib
+from derive.lazy import lazy_exports as _lazy_exports
 
-#: public name -> module (imported on first use: cvxpy, slycot and the fixed-structure search
-#: load only when needed)
-_EXPORTS = {
-    "synthesize": "synth.api", "METHODS": "synth.api",
-    "SynthesisResult": "synth.result", "certify": "synth.result",
-    "synthesize_youla": "synth.youla", "synthesize_lmi": "synth.lmi", "hinfsyn_lmi": "synth.lmi",
-    "synthesize_riccati": "synth.riccati", "hinfsyn_riccati": "synth.riccati",
-    "MixedSensitivityWeights": "synth.weights", "WeightKnobs": "synth.weights",
-    "default_weights": "synth.weights", "make_weights": "synth.weights",
-    "generalized_plant": "synth.weights", "weighted_objective": "synth.weights",
-    "ParityInterlacing": "synth.analysis", "PerformanceLimits": "synth.analysis",
-    "parity_interlacing": "synth.analysis", "performance_limits": "synth.analysis",
-    "fixed_structure_search": "synth.fixed", "FixedStructureResult": "synth.fixed",
-    "plant_optima": "synth.fixed", "PlantOptimum": "synth.fixed", "certify_fixed": "synth.fixed",
-    "synth_report": "synth.report", "fixed_synth_report": "synth.report",
-}
-
-__all__ = sorted(_EXPORTS)
-
-
-def __getattr__(name):
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'synth' has no attribute {name!r}")
-    value = getattr(_importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_EXPORTS))
+# imported on first use: cvxpy, slycot and the fixed-structure search load only when needed
+__getattr__, __dir__, __all__ = _lazy_exports(__name__, {
+    "synth.api": ("synthesize", "METHODS"),
+    "synth.result": ("SynthesisResult", "certify"),
+    "synth.youla": ("synthesize_youla",),
+    "synth.lmi": ("synthesize_lmi", "hinfsyn_lmi"),
+    "synth.riccati": ("synthesize_riccati", "hinfsyn_riccati"),
+    "synth.weights": ("MixedSensitivityWeights", "WeightKnobs", "default_weights", "make_weights",
+                      "generalized_plant", "weighted_objective"),
+    "synth.analysis": ("ParityInterlacing", "PerformanceLimits", "parity_interlacing", "performance_limits"),
+    "synth.fixed": ("fixed_structure_search", "FixedStructureResult", "plant_optima", "PlantOptimum",
+                    "certify_fixed"),
+    "synth.report": ("synth_report", "fixed_synth_report"),
+})

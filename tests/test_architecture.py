@@ -5,6 +5,8 @@ lazy import cannot hide a dependency.
 """
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -45,6 +47,10 @@ def _imports(path, root=ROOT):
         elif (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
               and node.func.attr == "import_module" and node.args and isinstance(node.args[0], ast.Constant)):
             yield node.lineno, node.args[0].value
+        elif (isinstance(node, ast.Call) and getattr(node.func, "id", "").endswith("lazy_exports")
+              and len(node.args) == 2 and isinstance(node.args[1], ast.Dict)):  # derive.lazy's table
+            for key in node.args[1].keys:
+                yield key.lineno, key.value
 
 
 def _violations(root=ROOT):
@@ -74,6 +80,9 @@ def test_the_checker_sees_relative_lazy_and_dynamic_imports(tmp_path):
         "def f():\n    from synth import api\n    import importlib\n"
         "    importlib.import_module('validate.cli')\n", encoding="utf-8")
     (tmp_path / "synth" / "probe.py").write_text("from validate.report import pipeline\n", encoding="utf-8")
+    (tmp_path / "reduce" / "__init__.py").write_text(
+        "from derive.lazy import lazy_exports as _lazy_exports\n__getattr__, __dir__, __all__ = _lazy_exports(__name__, {\n"
+        "    'reduce.api': ('reduce',),\n    'synth.api': ('synthesize',)})\n", encoding="utf-8")
     (tmp_path / "validate" / "report").mkdir()
     (tmp_path / "validate" / "report" / "probe.py").write_text("from ..cli import main\n", encoding="utf-8")
     (tmp_path / "validate" / "cli").mkdir()
@@ -82,10 +91,19 @@ def test_the_checker_sees_relative_lazy_and_dynamic_imports(tmp_path):
     assert _violations(tmp_path) == [
         "derive/probe.py:2 imports synth", "derive/probe.py:2 imports synth.api",
         "derive/probe.py:4 imports validate.cli", "synth/probe.py:1 imports validate.report",
-        "synth/probe.py:1 imports validate.report.pipeline", "validate/report/probe.py:1 imports validate.cli",
-        "validate/report/probe.py:1 imports validate.cli.main"]
+        "synth/probe.py:1 imports validate.report.pipeline", "reduce/__init__.py:4 imports synth.api",
+        "validate/report/probe.py:1 imports validate.cli", "validate/report/probe.py:1 imports validate.cli.main"]
 
 
 def test_relative_imports_resolve():
     names = [n for _, n in _imports(ROOT / "validate" / "recoverable.py")]   # from .simulator import ...
     assert "validate.simulator" in names and "validate.simulator.ClosedLoopSimulator" in names
+
+
+@pytest.mark.parametrize("package", ["derive", "synth", "validate"])
+def test_importing_a_package_loads_no_numerical_library(package):
+    """Package-level names are imported on first use (derive.lazy), so ``import synth`` stays cheap."""
+    code = (f"import sys, {package}; heavy = sorted({{'sympy', 'casadi', 'control', 'scipy', 'numpy', 'cvxpy'}}"
+            f" & set(sys.modules)); print(heavy); assert callable({package}.__getattr__)")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"

@@ -9,44 +9,20 @@ Every public function and record is also available here (``validate.validate_con
 ``validate.run_pipeline``, ``validate.export_controller``...), imported on first use.
 """
 
-import importlib as _importlib
+from derive.lazy import lazy_exports as _lazy_exports
 
-#: public name -> module (imported on first use)
-_EXPORTS = {
-    "validate_controller": "validate.validation", "ValidationReport": "validate.validation",
-    "ValidationCase": "validate.validation",
-    "analyze_closed_loop": "validate.closed_loop", "analyze_cases": "validate.closed_loop",
-    "ClosedLoopAnalysis": "validate.closed_loop",
-    "recoverable_tilt": "validate.recoverable", "physical_limit": "validate.recoverable",
-    "recovery_cases": "validate.recoverable", "RecoverableTilt": "validate.recoverable",
-    "PhysicalLimit": "validate.recoverable", "RecoveryCase": "validate.recoverable",
-    "robust_stability_box": "validate.robustness", "LoadBox": "validate.robustness",
-    "BoxResult": "validate.robustness",
-    "ClosedLoopSimulator": "validate.simulator", "simulate": "validate.simulator",
-    "SimulationResult": "validate.simulator", "SensorModel": "validate.simulator",
-    "BOARD_SENSOR": "validate.simulator", "NO_SENSOR_ERRORS": "validate.simulator",
-    "SuccessRule": "validate.simulator", "RECOVERED": "validate.simulator",
-    "RECOVERED_ON_BOARD": "validate.simulator", "DiscreteStep": "validate.simulator",
-    "discretize": "validate.deploy", "sampled_closed_loop": "validate.deploy",
-    "sos_realization": "validate.deploy", "check_float32": "validate.deploy",
-    "deployment_study": "validate.deploy", "DeploymentStudy": "validate.deploy",
-    "export_controller": "validate.deploy.export",
-    "run_pipeline": "validate.report.pipeline", "RunReport": "validate.report.pipeline",
-    "evaluate_claims": "validate.report.claims", "Claim": "validate.report.claims",
-    "write_run_outputs": "validate.report.writer", "results_dict": "validate.report.writer",
-}
-
-__all__ = sorted(_EXPORTS)
-
-
-def __getattr__(name):
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'validate' has no attribute {name!r}")
-    value = getattr(_importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_EXPORTS))
+__getattr__, __dir__, __all__ = _lazy_exports(__name__, {
+    "validate.validation": ("validate_controller", "ValidationReport", "ValidationCase"),
+    "validate.closed_loop": ("analyze_closed_loop", "analyze_cases", "ClosedLoopAnalysis"),
+    "validate.recoverable": ("recoverable_tilt", "physical_limit", "recovery_cases", "RecoverableTilt",
+                             "PhysicalLimit", "RecoveryCase"),
+    "validate.robustness": ("robust_stability_box", "LoadBox", "BoxResult"),
+    "validate.simulator": ("ClosedLoopSimulator", "simulate", "SimulationResult", "SensorModel", "BOARD_SENSOR",
+                           "NO_SENSOR_ERRORS", "SuccessRule", "RECOVERED", "RECOVERED_ON_BOARD", "DiscreteStep"),
+    "validate.deploy": ("discretize", "sampled_closed_loop", "sos_realization", "check_float32",
+                        "deployment_study", "DeploymentStudy"),
+    "validate.deploy.export": ("export_controller",),
+    "validate.report.pipeline": ("run_pipeline", "RunReport"),
+    "validate.report.claims": ("evaluate_claims", "Claim"),
+    "validate.report.writer": ("write_run_outputs", "results_dict"),
+})
