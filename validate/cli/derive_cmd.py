@@ -6,6 +6,7 @@ import sys
 
 import sympy as sp
 
+from derive.formatting import complex_number, polynomial
 from derive.io import dumps_json, progress
 from derive.linearize import linearization
 from derive.mechanics import equations_of_motion
@@ -13,29 +14,18 @@ from derive.params import load_parameters
 from derive.reference import named_coefficients
 from derive.summary import derive_report
 
+from validate.cli.options import add_command, add_json, add_params
+
 __all__ = ["register"]
 
 
 def register(subparsers):
-    p = subparsers.add_parser(
-        "derive", help="derive the equations of motion and the linear models of every load case",
-        description="Derive the Lagrange equations, linearise them, and compare each load case with the "
-                    "reference transfer function the parameter file gives for it.")
-    p.add_argument("--params", metavar="FILE", help="parameter file (TOML); the paper's values by default")
-    p.add_argument("--json", action="store_true", help="print only JSON on stdout")
-    p.set_defaults(func=_run)
-
-
-def _poly_str(coeffs, var="s"):
-    n = len(coeffs) - 1
-    terms = []
-    for i, c in enumerate(coeffs):
-        if c == 0:
-            continue
-        power = n - i
-        mono = "" if power == 0 else (var if power == 1 else f"{var}^{power}")
-        terms.append(f"{c:+.4g}" + (f" {mono}" if mono else ""))
-    return " ".join(terms).lstrip("+") if terms else "0"
+    p = add_command(subparsers, "derive", _run,
+                    help="derive the equations of motion and the linear models of every load case",
+                    description="Derive the Lagrange equations, linearise them, and compare each load case with "
+                                "the reference transfer function the parameter file gives for it.")
+    add_params(p)
+    add_json(p)
 
 
 def _human(report, eom, lin):
@@ -55,9 +45,9 @@ def _human(report, eom, lin):
             out.append(f"    {e}")
     out.append("")
     for name, c in report["cases"].items():
-        poles = ", ".join(f"{re:.4g}" + (f"{im:+.4g}j" if im else "") for re, im in c["poles"])
+        poles = ", ".join(complex_number(complex(re, im)) for re, im in c["poles"])
         out.append(f"{name}: {c['description']}")
-        out.append(f"  W(s) = ({_poly_str(c['num'])}) / ({_poly_str(c['den'])})")
+        out.append(f"  W(s) = ({polynomial(c['num'])}) / ({polynomial(c['den'])})")
         out.append(f"  poles: {poles}")
     if not report["reference_comparison"]:
         out.append("No load case of the parameter file carries a reference transfer function "

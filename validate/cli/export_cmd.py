@@ -21,6 +21,7 @@ from derive.errors import InputError, collect_errors
 from derive.io import check_output_path, dumps_json
 from derive.params import load_parameters
 
+from validate.cli.options import add_command, add_controller, add_json, add_params
 from validate.feasibility import voltage_floor_problems
 from validate.deploy import codegen
 from validate import deploy
@@ -31,12 +32,11 @@ __all__ = ["register"]
 
 def register(subparsers):
     """Add the ``export`` subcommand to the ``flywheel-bike`` parser."""
-    p = subparsers.add_parser(
-        "export", help="generate C99 code of a controller for the Arduino (10 ms loop)",
-        description="Discretise a controller, check the sampled closed loop on every load case and "
-                    "the float32 rounding, and write flywheel_bike_controller.h/.c.")
-    p.add_argument("--controller", required=True, metavar="SPEC",
-                   help="controller JSON file or paper:NAME (e.g. paper:ncfmr2)")
+    p = add_command(subparsers, "export", _run,
+                    help="generate C99 code of a controller for the Arduino (10 ms loop)",
+                    description="Discretise a controller, check the sampled closed loop on every load case and "
+                                "the float32 rounding, and write flywheel_bike_controller.h/.c.")
+    add_controller(p, help="controller JSON file or paper:NAME (e.g. paper:ncfmr2)")
     p.add_argument("--ts", "--Ts", dest="ts", default=str(deploy.DEFAULT_TS), metavar="SECONDS",
                    help="sampling time in s (default 0.01, the paper's Arduino loop)")
     p.add_argument("--method", default="tustin", metavar="METHOD",
@@ -47,7 +47,7 @@ def register(subparsers):
                    help="none, conditioning (default; Hanus, L = B/D) or observer")
     p.add_argument("--u-max", default=None, dest="u_max", metavar="VOLTS",
                    help="output saturation in V (default: U_max of the parameter file, 15 V)")
-    p.add_argument("--params", metavar="FILE", help="parameter file (TOML); the paper's values by default")
+    add_params(p)
     p.add_argument("--out", default=".", metavar="DIR", help="output directory (default: current)")
     p.add_argument("--allow-unstable", action="store_true",
                    help="write the code even if a discrete closed loop is unstable (with a warning)")
@@ -61,8 +61,7 @@ def register(subparsers):
                    help="processor in the loop: compile for the ATmega328P, replay the sampled closed loop in "
                         "simavr, compare with the host float32 emulation, measure cycles per step and avr-size; "
                         "the measured step time is added to --compute-delay (needs avr-gcc and simavr)")
-    p.add_argument("--json", action="store_true", help="print only JSON on stdout")
-    p.set_defaults(func=_run)
+    add_json(p)
 
 
 def _human(report):

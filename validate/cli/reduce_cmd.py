@@ -17,20 +17,21 @@ from __future__ import annotations
 import numpy as np
 
 from derive.controllers import controller_to_dict, save_controller
+from derive.formatting import complex_number, polynomial
 from derive.io import check_output_path, dumps_json
 
 from reduce.api import METHODS, run_reduce
+
+from validate.cli.options import add_command, add_controller, add_json
 
 __all__ = ["register"]
 
 
 def register(subparsers):
     """Add the ``reduce`` subcommand."""
-    p = subparsers.add_parser(
-        "reduce", help="reduce the order of a (possibly unstable) controller",
-        description="Reduce a SISO controller with balancmr, bstmr, ncfmr, zhou or zilouchian.")
-    p.add_argument("--controller", required=True, metavar="SPEC",
-                   help="controller file (JSON) or paper:NAME")
+    p = add_command(subparsers, "reduce", _run, help="reduce the order of a (possibly unstable) controller",
+                    description="Reduce a SISO controller with balancmr, bstmr, ncfmr, zhou or zilouchian.")
+    add_controller(p)
     p.add_argument("--method", required=True, metavar="METHOD",
                    help="one of " + ", ".join(METHODS))
     p.add_argument("--order", required=True, metavar="N", help="order of the result")
@@ -44,26 +45,11 @@ def register(subparsers):
     p.add_argument("--beta", metavar="B", type=float, default=None,
                    help="bstmr only: regularisation of a strictly proper stable part")
     p.add_argument("--out", metavar="FILE", help="write the reduced controller here (JSON)")
-    p.add_argument("--json", action="store_true", help="print only JSON on stdout")
-    p.set_defaults(func=_run)
+    add_json(p)
 
 
 def _fmt_poles(poles):
-    if not poles:
-        return "none"
-    return ", ".join(f"{p.real + 0.0:.6g}" if p.imag == 0 else f"{p.real + 0.0:.6g}{p.imag:+.6g}j"
-                     for p in poles)
-
-
-def _poly(c):
-    n = len(c) - 1
-    out = []
-    for i, a in enumerate(c):
-        if a == 0:
-            continue
-        k = n - i
-        out.append(f"{a:+.6g}" + ("" if k == 0 else (" s" if k == 1 else f" s^{k}")))
-    return " ".join(out) if out else "0"
+    return ", ".join(complex_number(p, ".6g") for p in poles) if poles else "none"
 
 
 def _run(args):
@@ -101,8 +87,8 @@ def _run(args):
     if np.isfinite(res.stability_margin):
         rows.append(("NCF margin b_max", f"{res.stability_margin:.6g}"))
     rows.append(("notes", res.notes))
-    rows.append(("reduced num", _poly(data["num"])))
-    rows.append(("reduced den", _poly(data["den"])))
+    rows.append(("reduced num", polynomial(data["num"], ".6g", leading_plus=True)))
+    rows.append(("reduced den", polynomial(data["den"], ".6g", leading_plus=True)))
     if args.out:
         rows.append(("written to", args.out))
     width = max(len(r[0]) for r in rows)

@@ -16,9 +16,11 @@ import sys
 import time
 
 from derive.errors import InputError
+from derive.formatting import text_table
 from derive.io import OWNER_MARKER, check_output_path, clean_stale_siblings, dumps_json, progress
 from derive.params import load_parameters
 
+from validate.cli.options import add_command, add_json, add_params, add_scheduler
 from validate.feasibility import voltage_floor_problems
 from validate.report.claims import evaluate_claims
 from validate.report.pipeline import run_pipeline
@@ -31,22 +33,14 @@ DEFAULT_OUT = "flywheel-bike-report"
 
 
 def register(subparsers):
-    p = subparsers.add_parser(
-        "run", help="the whole pipeline: derive, synth, reduce, fixed-structure search, validate, report",
-        description="Run every stage on a parameter file (the paper's by default) and write report.md, "
-                    "figures/*.png and results.json into DIR.")
-    p.add_argument("--params", metavar="FILE", help="parameter file (TOML); the paper's values by default")
+    p = add_command(subparsers, "run", _run,
+                    help="the whole pipeline: derive, synth, reduce, fixed-structure search, validate, report",
+                    description="Run every stage on a parameter file (the paper's by default) and write "
+                                "report.md, figures/*.png and results.json into DIR.")
+    add_params(p)
     p.add_argument("--out", metavar="DIR", default=DEFAULT_OUT, help=f"output directory (default ./{DEFAULT_OUT})")
-    p.add_argument("--json", action="store_true", help="print the summary as JSON only on stdout")
-    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", default=None,
-                   help="run the independent jobs on this Dask scheduler instead of local worker processes")
-    p.set_defaults(func=_run)
-
-
-def _format_table(header, rows):
-    widths = [max(len(str(x)) for x in col) for col in zip(header, *rows)]
-    line = lambda r: "  ".join(str(x).ljust(w) for x, w in zip(r, widths))  # noqa: E731
-    return "\n".join([line(header), line(["-" * w for w in widths])] + [line(r) for r in rows])
+    add_json(p, help="print the summary as JSON only on stdout")
+    add_scheduler(p, help="run the independent jobs on this Dask scheduler instead of local worker processes")
 
 
 def _run(args):
@@ -76,7 +70,7 @@ def _run(args):
             doc["claims"] = [c.as_dict() for c in claims]
         sys.stdout.write(dumps_json(doc) + "\n")
     else:
-        print(_format_table(header, rows))
+        print(text_table(header, rows))
         print()
         for c in claims:
             print(f"claim {c.number:2d} [{c.verdict:9s}] {c.claim} ({c.source})")

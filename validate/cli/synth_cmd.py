@@ -40,6 +40,8 @@ from synth.api import METHODS, synthesize
 from synth.report import synth_report
 from synth.weights import default_weights
 
+from validate.cli.options import add_command, add_json, add_params
+
 __all__ = ["register", "register_method", "METHOD_PROVIDERS"]
 
 #: extra routes: name -> (handler(args) -> int, add_arguments(parser) or None)
@@ -80,21 +82,19 @@ def _load_providers():
 def register(subparsers):
     """Add the ``synth`` subcommand."""
     _load_providers()
-    p = subparsers.add_parser(
-        "synth", help="H-inf controller synthesis (Youla/Nevanlinna-Pick, LMI, Riccati)",
-        description="Design an H-inf controller for one load case and re-check it independently.")
+    p = add_command(subparsers, "synth", _run, help="H-inf controller synthesis (Youla/Nevanlinna-Pick, LMI, Riccati)",
+                    description="Design an H-inf controller for one load case and re-check it independently.")
     p.add_argument("--method", required=True, choices=list(METHODS) + sorted(_EXTRA_METHODS),
                    help="synthesis route")
-    p.add_argument("--params", metavar="FILE", help="parameter file (TOML); the paper's values by default")
+    add_params(p)
     p.add_argument("--case", default="nominal", metavar="NAME", help="load case (default: nominal)")
     p.add_argument("--out", metavar="FILE", help="write the controller file (JSON) here")
-    p.add_argument("--json", action="store_true", help="print only JSON on stdout")
+    add_json(p)
     seen = set()
     for name, (_, add_arguments) in sorted(_EXTRA_METHODS.items()):
         if add_arguments is not None and add_arguments not in seen:
             seen.add(add_arguments)
             add_arguments(p)
-    p.set_defaults(func=_run)
 
 
 def _human(rep):

@@ -26,9 +26,11 @@ import sys
 
 from derive.controllers import load_controller
 from derive.errors import InputError, collect_errors
+from derive.formatting import number, text_table
 from derive.io import dumps_json, progress
 from derive.params import load_parameters
 
+from validate.cli.options import add_command, add_controller, add_json, add_params, add_scheduler
 from validate.deploy.export import measure_step_time
 from validate.validation import validate_controller
 from validate.feasibility import voltage_floor_problems
@@ -38,15 +40,14 @@ __all__ = ["register"]
 
 def register(subparsers):
     """Add ``validate`` to the ``flywheel-bike`` subcommands."""
-    p = subparsers.add_parser(
-        "validate", help="closed-loop analysis, recoverable tilt and load-box robustness of a controller",
-        description="All interconnection poles, margins, H-inf norms, recoverable tilt of the saturated "
-                    "nonlinear loop vs the physical limit, on every load case, and robust stability over "
-                    "the continuous load box.")
-    p.add_argument("--controller", required=True, metavar="SPEC",
-                   help="controller file (JSON) or paper:NAME (e.g. paper:R15, paper:ncfmr2)")
-    p.add_argument("--params", metavar="FILE", help="parameter file (TOML); the paper's values by default")
-    p.add_argument("--json", action="store_true", help="print only JSON on stdout")
+    p = add_command(subparsers, "validate", _run,
+                    help="closed-loop analysis, recoverable tilt and load-box robustness of a controller",
+                    description="All interconnection poles, margins, H-inf norms, recoverable tilt of the "
+                                "saturated nonlinear loop vs the physical limit, on every load case, and robust "
+                                "stability over the continuous load box.")
+    add_controller(p, help="controller file (JSON) or paper:NAME (e.g. paper:R15, paper:ncfmr2)")
+    add_params(p)
+    add_json(p)
     p.add_argument("--sampled", action="store_true",
                    help="nonlinear checks with the controller sampled at Ts (Tustin, ZOH) instead of continuous")
     p.add_argument("--ts", "--Ts", dest="ts", type=float, default=0.01,
@@ -65,20 +66,10 @@ def register(subparsers):
                         "stable and upright fractions (95 %% Wilson intervals)")
     p.add_argument("--tilt", type=float, metavar="DEG", default=2.0,
                    help="Monte Carlo: initial tilt from rest in deg (default 2)")
-    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", default=None,
-                   help="Monte Carlo: run the chunks on this Dask scheduler instead of local worker processes")
+    add_scheduler(p, help="Monte Carlo: run the chunks on this Dask scheduler instead of local worker processes")
     p.add_argument("--workers", type=int, default=None,
                    help="Monte Carlo: local worker processes (default: the cores, at most 4)")
     p.add_argument("--figure", metavar="PNG", default=None, help="Monte Carlo: write its figure to this file")
-    p.set_defaults(func=_run)
-
-
-def _fmt(x, spec=".4g"):
-    if isinstance(x, bool):
-        return "yes" if x else "no"
-    if isinstance(x, float) and not math.isfinite(x):
-        return "-" if math.isnan(x) else ("inf" if x > 0 else "-inf")
-    return format(x, spec)
 
 
 def _human(rep):
@@ -97,27 +88,24 @@ def _human(rep):
         src, mark = d, ""
         if not d["stable"] and d.get("io"):
             src, mark, starred = d["io"], "*", True
-        rows.append((c.case, _fmt(d["max_real_pole"], ".3g"), st, _fmt(src["gain_margin_db"], ".3g") + mark,
-                     _fmt(src["phase_margin_deg"], ".3g") + mark, _fmt(src["disk_margin"], ".3g") + mark,
-                     _fmt(src["S_inf"], ".3g") + mark, _fmt(src["T_inf"], ".3g") + mark,
-                     _fmt(src["KS_inf"], ".4g") + mark, _fmt(d["KS_inf_min"], ".4g"),
-                     _fmt(d["recoverable_tilt_deg"], ".2f"), _fmt(d["physical_limit_deg"], ".2f"),
-                     _fmt(d["recoverable_fraction"], ".1%") if math.isfinite(d["recoverable_fraction"]) else "-"))
-    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
-    out.append("  ".join(h.ljust(w) for h, w in zip(head, widths)))
-    out.append("  ".join("-" * w for w in widths))
-    out += ["  ".join(v.ljust(w) for v, w in zip(r, widths)) for r in rows]
+        rows.append((c.case, number(d["max_real_pole"], ".3g"), st, number(src["gain_margin_db"], ".3g") + mark,
+                     number(src["phase_margin_deg"], ".3g") + mark, number(src["disk_margin"], ".3g") + mark,
+                     number(src["S_inf"], ".3g") + mark, number(src["T_inf"], ".3g") + mark,
+                     number(src["KS_inf"], ".4g") + mark, number(d["KS_inf_min"], ".4g"),
+                     number(d["recoverable_tilt_deg"], ".2f"), number(d["physical_limit_deg"], ".2f"),
+                     number(d["recoverable_fraction"], ".1%") if math.isfinite(d["recoverable_fraction"]) else "-"))
+    out.append(text_table(head, rows))
     out.append("")
     if starred:
         out.append("* marginal loop: margins and norms of the input-output maps, its axis modes being hidden "
                    "(JSON: cases.NAME.io); the strict values are nan / inf")
     out.append("(marginal: stable apart from semisimple poles on the imaginary axis; max Re pole off the axis: "
-               + ", ".join(f"{c.case} {_fmt(c.linear.max_real_pole_off_axis, '.3g')}" for c in rep.cases) + ")")
+               + ", ".join(f"{c.case} {number(c.linear.max_real_pole_off_axis, '.3g')}" for c in rep.cases) + ")")
     b = rep.box
     out.append(f"Load box: load {b.box.load_mass[0]:g}-{b.box.load_mass[1]:g} kg, h_b {b.box.h_b[0]:g}-"
                f"{b.box.h_b[1]:g} m, {b.box.inertia_rule}; {b.samples} samples (seed {b.seed}) + local search")
-    out.append(f"  worst max Re pole {_fmt(b.worst_max_real_pole, '.4g')} at load {b.worst_load_mass:.3g} kg, "
-               f"h_b {b.worst_h_b:.4g} m; off the axis {_fmt(b.worst_max_real_pole_off_axis, '.4g')}")
+    out.append(f"  worst max Re pole {number(b.worst_max_real_pole, '.4g')} at load {b.worst_load_mass:.3g} kg, "
+               f"h_b {b.worst_h_b:.4g} m; off the axis {number(b.worst_max_real_pole_off_axis, '.4g')}")
     out.append(f"  stable fraction {b.stable_fraction:.1%} (+- {b.stable_fraction_se:.1%}), stable or marginal "
                f"{b.marginal_fraction:.1%}; robustly stable: {'yes' if b.robustly_stable else 'no'}")
     return "\n".join(out)

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from derive.controllers import controller_to_dict, load_controller, save_controller
+from derive.formatting import markdown_table as _table, number as _num
 from derive.io import atomic_replace_dir, atomic_write_text, dumps_json
 from derive.linearize import linear_plant
 from derive.reference import named_coefficients
@@ -62,19 +63,6 @@ def summary_header(report):
     return SUMMARY_HEADER[:_REFERENCE_COLUMN] + SUMMARY_HEADER[_REFERENCE_COLUMN + 1:]
 
 
-def _num(x, spec=".3g"):
-    if x is None:
-        return "-"
-    if isinstance(x, (bool, np.bool_)):
-        return "yes" if x else "no"
-    x = float(x)
-    if math.isnan(x):
-        return "-"
-    if math.isinf(x):
-        return "inf" if x > 0 else "-inf"
-    return format(x, spec)
-
-
 def summary_rows(report):
     """One row per controller (columns: :func:`summary_header`)."""
     rows = []
@@ -92,12 +80,6 @@ def summary_rows(report):
         if not refs:
             rows[-1] = rows[-1][:_REFERENCE_COLUMN] + rows[-1][_REFERENCE_COLUMN + 1:]
     return rows
-
-
-def _table(header, rows):
-    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
-    return "\n".join(out)
 
 
 def _file_name(path):
