@@ -519,8 +519,10 @@ def _found_controller():
 
 
 @known_mismatch("the float64 section cascade of a 6th-order Tustin controller whose poles all cluster near "
-                "z = 1 departs from control.sample_system's realisation by 4.6e-6 (relative), above the 1e-7 "
-                "that the random-controller property asks")
+                "z = 1 departs from control.sample_system's realisation by 2.3e-6 (relative), above the 1e-7 "
+                "that the random-controller property asks; the figure moves with the last bits of the gain "
+                "(gains within 1e-12 of the exact Tustin gain give 2.3e-6 to 7.6e-6), so the error is the "
+                "cascade's conditioning, not the gain's")
 def test_sections_of_a_clustered_tustin_controller():
     dc = deploy.discretize(_found_controller(), TS, "tustin")
     real = deploy.sos_realization(dc)
@@ -529,5 +531,5 @@ def test_sections_of_a_clustered_tustin_controller():
         z = np.exp(1j * wi * TS)
         ref = complex(ct.evalfr(dc.discrete, z))
         worst = max(worst, abs(complex(ct.evalfr(real.state_space(rounded=False), z)) - ref) / abs(ref))
-    assert worst == pytest.approx(4.567e-6, rel=0.05)      # measured; a drift fails the test
+    assert worst == pytest.approx(2.300e-6, rel=0.05)      # measured; a drift fails the test
     claim(worst <= 1e-7, f"largest relative frequency-response error {worst:.3g} > 1e-7")

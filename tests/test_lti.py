@@ -439,6 +439,29 @@ def test_ss_zpk_of_a_discrete_system_factorises_its_z_transfer_function():
     assert np.allclose(np.sort(np.abs(poles)), np.sort(np.abs(np.linalg.eigvals(Kd.A))))
 
 
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 100_000), st.integers(1, 5), st.integers(0, 2), st.sampled_from([None, 40.0]))
+def test_ss_zpk_with_the_tustin_roots_matches_the_gain_of_the_bilinear_map(seed, n, rel_degree, prewarp):
+    # K(s) = k prod(s - z_i)/prod(s - p_j), s = c (z - 1)/(z + 1):
+    # K_d(z) = k prod(c - z_i)/prod(c - p_j) * prod(z - z_i')/prod(z - p_j') * (z + 1)^(n - m),
+    # z' = (c + z)/(c - z) (Astrom & Wittenmark, Computer-Controlled Systems, section 8.2)
+    rng = np.random.default_rng(seed)
+    m = max(n - rel_degree, 0)
+    zc, pc = -rng.uniform(0.1, 30.0, m), -rng.uniform(0.1, 30.0, n)
+    k = rng.choice([-1.0, 1.0]) * 10 ** rng.uniform(-2, 4)
+    ts = 0.01
+    c = 2.0 / ts if prewarp is None else prewarp / math.tan(prewarp * ts / 2)
+    Kd = ct.sample_system(zpk_to_ss(zc, pc, k), ts, "tustin", prewarp_frequency=prewarp)
+    zd = np.concatenate([(c + zc) / (c - zc), -np.ones(n - m)])
+    pd = (c + pc) / (c - pc)
+    zeros, poles, gain = ss_zpk(Kd, zeros=zd, poles=pd)
+    assert np.array_equal(zeros, zd) and np.array_equal(poles, pd)
+    assert gain == pytest.approx(k * np.prod(c - zc) / np.prod(c - pc), rel=1e-9)
+    assert ss_zpk(Kd)[2] == pytest.approx(gain, rel=1e-6)   # the same rational function, its own roots
+    with pytest.raises(InputError, match="ss_zpk: expected both zeros and poles or neither but found only zeros"):
+        ss_zpk(Kd, zeros=zd)
+
 def test_hinf_norm_where_ab13dd_overestimates():
     # a nearly flat (all-pass like) weighted closed loop met in the Riccati bisection on load case 4:
     # AB13DD (control.linfnorm, tol 1e-10 and 1e-6 alike) claims 1.14697989 at w = 0, 6.3e-6 above

@@ -47,7 +47,7 @@ import numpy as np
 
 from derive.checks import positive_number
 from derive.errors import InputError, SystemTypeError
-from derive.lti import evalfr
+from derive.lti import ss_zpk
 
 from validate.deploy.discretise import DiscreteController
 
@@ -61,13 +61,6 @@ def _f32(x):
     return np.asarray(x, dtype=np.float64).astype(np.float32).astype(np.float64)
 
 
-def _zeros_poles(sys):
-    """Finite zeros (SLICOT, via control.zeros) and poles (eigenvalues) of a SISO state space."""
-    poles = np.linalg.eigvals(np.asarray(sys.A, float)) if sys.nstates else np.array([], complex)
-    zeros = np.atleast_1d(np.asarray(ct.zeros(sys), complex)) if sys.nstates else np.array([], complex)
-    return zeros[np.isfinite(zeros)], poles
-
-
 def _discrete_zeros_poles(dc):
     """Zeros and poles of the sampled controller.
 
@@ -78,30 +71,15 @@ def _discrete_zeros_poles(dc):
     -1 would scatter by eps^(1/k)).  ZOH poles are exp(p Ts); its sampling
     zeros have no closed form and come from the discrete state space.
     """
-    zc, pc = _zeros_poles(dc.continuous)
+    zc, pc, _ = ss_zpk(dc.continuous, what="controller")
     if dc.method == "tustin":
         c = 2.0 / dc.ts if dc.prewarp is None else dc.prewarp / math.tan(dc.prewarp * dc.ts / 2.0)
         zd = (c + zc) / (c - zc)
         pd = (c + pc) / (c - pc)
         zd = np.concatenate([zd, -np.ones(len(pc) - len(zc))])
         return zd, pd
-    zd, _ = _zeros_poles(dc.discrete)
+    zd, _, _ = ss_zpk(dc.discrete, what="controller")
     return zd, np.exp(pc * dc.ts)
-
-
-def _zpk_of(sys, zeros=None, poles=None):
-    """Zeros, poles and gain of a SISO state space (SLICOT zeros, eigenvalue poles unless given)."""
-    if zeros is None or poles is None:
-        zeros, poles = _zeros_poles(sys)
-    # gain: match the response at points away from every pole and zero
-    radius = 1.5 + np.max(np.abs(np.concatenate([poles, zeros, [0.0]])))
-    best = None
-    for angle in (0.3, 1.1, 2.3, 0.7):
-        z0 = radius * np.exp(1j * angle)
-        k = complex(evalfr(sys, z0)[0]) / (np.prod(z0 - zeros) / np.prod(z0 - poles))
-        if best is None or abs(k.imag) < abs(best.imag):
-            best = k
-    return zeros, poles, float(best.real)
 
 
 #: Column layout of one section's coefficients.
@@ -294,7 +272,8 @@ def sos_realization(dc, u_max=15.0, anti_windup="none"):
     if Kd.nstates == 0:
         rows = [[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, float(np.asarray(Kd.D)[0, 0])]]
     else:
-        z, p, k = _zpk_of(Kd, *_discrete_zeros_poles(dc))
+        zd, pd = _discrete_zeros_poles(dc)
+        z, p, k = ss_zpk(Kd, what="discrete controller", zeros=zd, poles=pd)
         if len(z) > len(p):
             raise SystemTypeError(f"expected a proper controller but found {len(z)} zeros, {len(p)} poles")
         groups, assigned = _group(z, p)
