@@ -55,32 +55,28 @@ def _square_factor(M, n):
 
 
 def ctrb_factor(A, B):
-    """``Lc = ctrb_factor(A, B)``: P = Lc Lc^T solves A P + P A^T + B B^T = 0 (A stable)."""
-    A = np.asarray(A, dtype=float)
-    B = np.asarray(B, dtype=float)
-    n, m = B.shape
-    if n == 0:
-        return np.zeros((0, 0))
-    _check_stable(A, "controllability Gramian")
-    # SB03OD with trans='N' solves op(A)^T X + X op(A) = -op(B)^T op(B), X = U^T U; with
-    # op(A) = A^T and op(B) = B^T (stored in a max(m, n) x n array) this is A P + P A^T + B B^T = 0
-    Bt = _square_factor(B.T, n)
-    U, scale, _ = slycot.sb03od(n, Bt.shape[0] if m <= n else n, A.T.copy(), np.zeros((n, n)), Bt,
-                                "C", trans="N")
-    return np.triu(U[:n, :n]).T / scale
+    """``Lc = ctrb_factor(A, B)``: P = Lc Lc^T solves A P + P A^T + B B^T = 0 (A stable).
+
+    The dual of :func:`obsv_factor`: the observability factor of (A^T, B^T).
+    """
+    return _gramian_factor(np.asarray(A, dtype=float).T, np.asarray(B, dtype=float).T, "controllability Gramian")
 
 
 def obsv_factor(A, C):
     """``Lo = obsv_factor(A, C)``: Q = Lo Lo^T solves A^T Q + Q A + C^T C = 0 (A stable)."""
+    return _gramian_factor(A, C, "observability Gramian")
+
+
+def _gramian_factor(A, C, who):
     A = np.asarray(A, dtype=float)
     C = np.asarray(C, dtype=float)
     p, n = C.shape
     if n == 0:
         return np.zeros((0, 0))
-    _check_stable(A, "observability Gramian")
+    _check_stable(A, who)
+    # SB03OD with trans='N' solves A^T X + X A = -C^T C, X = U^T U (C stored in an n x n array)
     Cw = _square_factor(C, n)
-    U, scale, _ = slycot.sb03od(n, p if p <= n else n, A.copy(), np.zeros((n, n)), Cw, "C",
-                                trans="N")  # X = U^T U
+    U, scale, _ = slycot.sb03od(n, p if p <= n else n, A.copy(), np.zeros((n, n)), Cw, "C", trans="N")
     return np.triu(U[:n, :n]).T / scale
 
 
