@@ -23,7 +23,7 @@ def is_finite_real(value):
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
-def positive_number(value, what, unit=None):
+def positive_number(value, what, unit=None, problems=None):
     """``x = positive_number(value, "sampling time Ts", "seconds")``: ``float(value)`` if > 0 and finite.
 
     Parameters
@@ -34,10 +34,13 @@ def positive_number(value, what, unit=None):
         The quantity, named as the user knows it (an option, a file key, a knob).
     unit : str, optional
         Its unit in words ("seconds", "volts"), shown in the message.
+    problems : list, optional
+        Where a validation that collects every problem before raising once wants the
+        message: it is appended there and None returned instead of raising.
 
     Returns
     -------
-    float
+    float or None
 
     Raises
     ------
@@ -51,5 +54,9 @@ def positive_number(value, what, unit=None):
         x = math.nan
     if not (math.isfinite(x) and x > 0.0):
         of = f" of {unit}" if unit else ""
-        raise InputError(f"{what}: expected a positive finite number{of} but found {value!r}")
+        message = f"{what}: expected a positive finite number{of} but found {value!r}"
+        if problems is None:
+            raise InputError(message)
+        problems.append(message)
+        return None
     return x

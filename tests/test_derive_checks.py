@@ -35,3 +35,12 @@ def test_positive_number_returns_the_float(x):
 def test_is_finite_real():
     assert all(is_finite_real(v) for v in (0, -3, 2.5, np.float64(1.0)))
     assert not any(is_finite_real(v) for v in (True, False, math.nan, math.inf, "1", None, [1.0], 1j))
+
+
+def test_positive_number_can_collect_instead_of_raising():
+    problems = []
+    assert positive_number("0.5", "--ts", "seconds", problems) == 0.5 and problems == []
+    assert positive_number(-2, "--ts", "seconds", problems) is None
+    assert positive_number("x", "U_max", "volts", problems) is None
+    assert problems == ["--ts: expected a positive finite number of seconds but found -2",
+                        "U_max: expected a positive finite number of volts but found 'x'"]

@@ -313,7 +313,7 @@ def _cli(argv, capsys):
 
 @pytest.mark.parametrize("flags, message", [
     (["--ts", "0.01", "--delay", "2"], r"--delay: expected 0 or 1"),
-    (["--ts", "-0.01"], r"--ts: expected a positive number of seconds but found -0.01"),
+    (["--ts", "-0.01"], r"--ts: expected a positive finite number of seconds but found -0.01"),
     (["--ts", "0.01", "--ks-max", "500"], r"--ks-max: expected a budget above the lower bound .* found 500"),
     (["--delay", "1"], r"--delay: needs --ts"),
     (["--pareto"], r"--pareto: needs --ts"),

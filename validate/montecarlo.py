@@ -57,6 +57,7 @@ import numpy as np
 from scipy import stats
 from threadpoolctl import threadpool_limits
 
+from derive.checks import positive_number
 from derive.errors import InputError, SystemTypeError
 from derive.params import ParameterSet
 from derive.lti import as_siso
@@ -382,8 +383,7 @@ def check_monte_carlo(parameter_set, n, seed=0, sampled=False, Ts=0.01, tilt_deg
         problems.append(f"--seed: expected an integer >= 0 but found {seed!r}")
     if not (isinstance(tilt_deg, (int, float)) and math.isfinite(tilt_deg) and 0 < tilt_deg < 60):
         problems.append(f"--tilt: expected an initial tilt in (0, 60) deg but found {tilt_deg!r}")
-    if not (isinstance(Ts, (int, float)) and math.isfinite(Ts) and Ts > 0):
-        problems.append(f"--Ts: expected a positive sampling period in s but found {Ts!r}")
+    positive_number(Ts, "--ts", "seconds", problems)
     if not (isinstance(t_sim, (int, float)) and math.isfinite(t_sim) and t_sim >= 2 * SETTLE_WINDOW):
         problems.append(f"t_sim: expected a horizon >= {2 * SETTLE_WINDOW:g} s but found {t_sim!r}")
     tol = parameter_set.tolerance

@@ -65,6 +65,7 @@ import numpy as np
 import scipy.optimize
 import scipy.signal
 
+from derive.checks import positive_number
 from derive.errors import InfeasibleError, InputError
 
 from derive.lti import closed_loop_matrix, closed_loop_system, disk_margin, freqresp, hinf_norm, is_stable
@@ -127,13 +128,7 @@ def sampled_spec(ts, delay=0, method="tustin", prewarp=None):
     Every problem is collected and reported in one :class:`InputError`.
     """
     problems = []
-    try:
-        ts_v = float(ts)
-        if not math.isfinite(ts_v) or ts_v <= 0:
-            problems.append(f"sampling time Ts: expected a positive number of seconds but found {ts!r}")
-    except (TypeError, ValueError):
-        ts_v = None
-        problems.append(f"sampling time Ts: expected a positive number of seconds but found {ts!r}")
+    ts_v = positive_number(ts, "sampling time Ts", "seconds", problems)
     if isinstance(delay, bool) or not isinstance(delay, (int, np.integer)) or int(delay) not in (0, 1):
         problems.append(f"delay: expected 0 or 1 whole samples of computation delay but found {delay!r}")
     if method not in METHODS:

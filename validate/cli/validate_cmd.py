@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 import sys
 
+from derive.checks import positive_number
 from derive.controllers import load_controller
 from derive.errors import InputError, collect_errors
 from derive.formatting import number, text_table
@@ -114,8 +115,7 @@ def _human(rep):
 def _run(args):
     if args.box_samples < 1:
         raise InputError(f"--box-samples: expected an integer >= 1 but found {args.box_samples}")
-    if not (math.isfinite(args.ts) and args.ts > 0):
-        raise InputError(f"--ts: expected a positive sampling period in s but found {args.ts}")
+    positive_number(args.ts, "--ts", "seconds")
     delay = args.compute_delay
     if (delay or args.pil) and not args.sampled:
         raise InputError("--compute-delay and --pil apply to the sampled controller: add --sampled")

@@ -55,6 +55,7 @@ from pathlib import Path
 
 import numpy as np
 
+from derive.checks import positive_number
 from derive.errors import InputError, SystemTypeError
 from derive.params import ParameterSet, load_parameters
 
@@ -535,8 +536,7 @@ def processor_in_the_loop(real, params=None, t_final=DEFAULT_REPLAY_S, sensor=BO
     if not isinstance(real, deploy.SOSRealization):
         raise SystemTypeError(f"expected an SOSRealization but found {type(real).__name__}")
     tools = tools or find_toolchain()
-    if not (isinstance(t_final, (int, float)) and math.isfinite(t_final) and t_final > 0):
-        raise InputError(f"replay length must be a positive number of seconds but found {t_final!r}")
+    positive_number(t_final, "replay length", "seconds")
     with tempfile.TemporaryDirectory(prefix="flywheel-bike-pil-") as tmp:
         size, obj = measure_size(real, tmp, tools)
         tilt, run = replay_tilt(real, params, t_final=t_final, sensor=sensor, case=case,
