@@ -81,7 +81,8 @@ def test_the_checker_sees_relative_lazy_and_dynamic_imports(tmp_path):
         "    importlib.import_module('validate.cli')\n", encoding="utf-8")
     (tmp_path / "synth" / "probe.py").write_text("from validate.report import pipeline\n", encoding="utf-8")
     (tmp_path / "reduce" / "__init__.py").write_text(
-        "from derive.lazy import lazy_exports as _lazy_exports\n__getattr__, __dir__, __all__ = _lazy_exports(__name__, {\n"
+        "from derive.lazy import lazy_exports as _lazy_exports\n"
+        "__getattr__, __dir__, __all__ = _lazy_exports(__name__, {\n"
         "    'reduce.api': ('reduce',),\n    'synth.api': ('synthesize',)})\n", encoding="utf-8")
     (tmp_path / "validate" / "report").mkdir()
     (tmp_path / "validate" / "report" / "probe.py").write_text("from ..cli import main\n", encoding="utf-8")
