@@ -22,26 +22,23 @@ def test_case_reproduces(comparison, case):
     assert c.max_relative_error <= COEFFICIENT_TOLERANCE, c
 
 
-@known_mismatch("paper eq. (38), Case 2 (2.9 kg at h_b = 0.16 m): the printed plant does not follow from "
-                "the stated load; it needs h_b = 0.050 m (test_fits_explain_the_mismatches)")
-def test_case2_reproduces(comparison):
-    c = comparison["case2"]
-    assert c.derived_num[0] == pytest.approx(-0.1044, abs=5e-5)                       # ours
-    assert c.derived_den[1:] == pytest.approx((0.1231, -34.12, -4.040), rel=5e-4)
-    assert c.printed_num[0] == -0.3735 and c.printed_den[1:] == (0.1352, -61.37, -7.352)  # paper eq. (38)
-    assert c.max_relative_error == pytest.approx(0.72, abs=5e-3)
-    claim(c.max_relative_error <= COEFFICIENT_TOLERANCE, "eq. (38) reproduces")
-
-
-@known_mismatch("paper eq. (40), Case 4 (10 kg at h_b = 0.12 m): the printed plant does not follow from "
-                "the stated load; it needs I_b far below m_b h_b^2 (test_fits_explain_the_mismatches)")
-def test_case4_reproduces(comparison):
-    c = comparison["case4"]
-    assert c.derived_num[0] == pytest.approx(-0.1163, abs=5e-5)                       # ours
-    assert c.derived_den[1:] == pytest.approx((0.1236, -42.44, -5.025), rel=5e-4)
-    assert c.printed_num[0] == -0.1774 and c.printed_den[1:] == (0.1264, -64.72, -7.663)  # paper eq. (40)
-    assert c.max_relative_error == pytest.approx(0.34, abs=5e-3)
-    claim(c.max_relative_error <= COEFFICIENT_TOLERANCE, "eq. (40) reproduces")
+@pytest.mark.parametrize("case, ours, printed, error, eq", [
+    pytest.param("case2", (-0.1044, 0.1231, -34.12, -4.040), (-0.3735, 0.1352, -61.37, -7.352), 0.72, "(38)",
+                 marks=known_mismatch("paper eq. (38), Case 2 (2.9 kg at h_b = 0.16 m): the printed plant does "
+                                      "not follow from the stated load; it needs h_b = 0.050 m "
+                                      "(test_fits_explain_the_mismatches)"), id="case2"),
+    pytest.param("case4", (-0.1163, 0.1236, -42.44, -5.025), (-0.1774, 0.1264, -64.72, -7.663), 0.34, "(40)",
+                 marks=known_mismatch("paper eq. (40), Case 4 (10 kg at h_b = 0.12 m): the printed plant does "
+                                      "not follow from the stated load; it needs I_b far below m_b h_b^2 "
+                                      "(test_fits_explain_the_mismatches)"), id="case4"),
+])
+def test_printed_plant_reproduces(comparison, case, ours, printed, error, eq):
+    c = comparison[case]
+    assert c.derived_num[0] == pytest.approx(ours[0], abs=5e-5)                       # ours
+    assert c.derived_den[1:] == pytest.approx(ours[1:], rel=5e-4)
+    assert (c.printed_num[0], *c.printed_den[1:]) == printed                            # paper eq. (38), (40)
+    assert c.max_relative_error == pytest.approx(error, abs=5e-3)
+    claim(c.max_relative_error <= COEFFICIENT_TOLERANCE, f"eq. {eq} reproduces")
 
 
 def test_fits_reproduce_the_printed_cases(comparison):
