@@ -20,7 +20,8 @@ from derive.controllers import zpk_to_ss
 from derive.errors import InputError, SystemTypeError
 from derive.lti import (as_siso, classify_poles, closed_loop_matrix, closed_loop_poles, closed_loop_system,
                         disk_gain_margin, disk_margin, disk_phase_margin_deg, evalfr, freqresp, hinf_norm,
-                        is_stable, loop_margins, sigma_max, ss_zpk, stability_tolerance)
+                        is_stable, loop_margins, sigma_max, ss_zpk, stability_tolerance, tustin_constant,
+                        tustin_roots)
 from tests.test_validate_closed_loop import hamiltonian_has_axis_eigs, observer_controller
 
 
@@ -461,6 +462,22 @@ def test_ss_zpk_with_the_tustin_roots_matches_the_gain_of_the_bilinear_map(seed,
     assert ss_zpk(Kd)[2] == pytest.approx(gain, rel=1e-6)   # the same rational function, its own roots
     with pytest.raises(InputError, match="ss_zpk: expected both zeros and poles or neither but found only zeros"):
         ss_zpk(Kd, zeros=zd)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 100_000), st.integers(1, 5), st.sampled_from([None, 40.0, 250.0]))
+def test_tustin_roots_are_the_roots_of_control_sample_system(seed, n, prewarp):
+    rng = np.random.default_rng(seed)
+    zc, pc = -rng.uniform(0.1, 30.0, n - 1), -rng.uniform(0.1, 30.0, n)
+    K = zpk_to_ss(zc, pc, 2.5)
+    Kd = ct.sample_system(K, 0.01, "tustin", prewarp_frequency=prewarp)
+    zd, pd = tustin_roots(zc, pc, 0.01, prewarp)
+    assert np.allclose(np.sort_complex(pd), np.sort_complex(np.linalg.eigvals(Kd.A)), rtol=1e-9, atol=1e-12)
+    assert len(zd) == n and zd[-1] == -1.0                       # the zero at infinity goes to z = -1
+    assert np.allclose(np.sort_complex(zd), np.sort_complex(np.asarray(ct.zeros(Kd), complex)), rtol=1e-7, atol=1e-9)
+    if prewarp is not None:                                      # prewarped: exact at w0
+        assert complex(Kd(np.exp(1j * prewarp * 0.01))) == pytest.approx(complex(K(1j * prewarp)), rel=1e-9)
+    assert tustin_constant(0.01) == 200.0
 
 def test_hinf_norm_where_ab13dd_overestimates():
     # a nearly flat (all-pass like) weighted closed loop met in the Riccati bisection on load case 4:

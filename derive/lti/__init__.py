@@ -9,6 +9,7 @@ Modules (one concept each):
 * :mod:`derive.lti.norms` -- :func:`hinf_norm` (gamma, omega);
 * :mod:`derive.lti.margins` -- classical gain/phase margins and disk margins;
 * :mod:`derive.lti.zpk` -- :func:`ss_zpk`, state space to zeros, poles, gain;
+* :mod:`derive.lti.tustin` -- :func:`tustin_constant`, :func:`tustin_roots`, the bilinear map;
 * :mod:`derive.lti.stability` -- :func:`classify_poles`, the stability predicate.
 
 References
@@ -23,10 +24,11 @@ from derive.lti.norms import bilinear_to_continuous, hinf_norm
 from derive.lti.margins import (LoopMargins, disk_gain_margin, disk_margin, disk_margin_closed_loop,
                                 disk_phase_margin_deg, loop_margins)
 from derive.lti.zpk import ss_zpk
+from derive.lti.tustin import tustin_constant, tustin_roots
 from derive.lti.stability import Stability, classify_poles, is_stable, stability_tolerance
 
 __all__ = ["as_siso", "closed_loop_matrix", "closed_loop_poles", "closed_loop_system", "sort_poles",
            "evalfr", "freqresp", "frequency_points", "response_gain", "sigma_max",
            "bilinear_to_continuous", "hinf_norm", "LoopMargins", "disk_gain_margin", "disk_margin",
-           "disk_margin_closed_loop", "disk_phase_margin_deg", "loop_margins", "ss_zpk", "Stability",
-           "classify_poles", "is_stable", "stability_tolerance"]
+           "disk_margin_closed_loop", "disk_phase_margin_deg", "loop_margins", "ss_zpk", "tustin_constant",
+           "tustin_roots", "Stability", "classify_poles", "is_stable", "stability_tolerance"]

@@ -69,6 +69,7 @@ from derive.checks import positive_number
 from derive.errors import InfeasibleError, InputError
 
 from derive.lti import closed_loop_matrix, closed_loop_system, disk_margin, freqresp, hinf_norm, is_stable
+from derive.lti import tustin_constant
 
 from derive.loadbox import load_box_of
 from synth.fixed.core import _poly_eval, controller_ss, make_structure, theta_from_ss
@@ -200,7 +201,7 @@ def _controller_matrices(K, spec):
     """
     A, B, C, D = (np.asarray(M, float) for M in (K.A, K.B, K.C, K.D))
     if spec.method == "tustin" and spec.prewarp is not None:
-        kap = spec.prewarp / math.tan(spec.prewarp * spec.ts / 2) * spec.ts / 2
+        kap = tustin_constant(spec.ts, spec.prewarp) * spec.ts / 2
         A, B = A / kap, B / kap
     with warnings.catch_warnings():
         # an iterate with a controller pole at s = 2/Ts has no Tustin image: scipy warns about the
@@ -312,7 +313,7 @@ class SampledContext:
         spec, struct = self.spec, self.struct
         w = np.asarray(w, float)
         if spec.method == "tustin":
-            c = 2.0 / spec.ts if spec.prewarp is None else spec.prewarp / math.tan(spec.prewarp * spec.ts / 2)
+            c = tustin_constant(spec.ts, spec.prewarp)
             zeta = 1j * c * np.tan(w * spec.ts / 2) / self.w0
             a, b = struct.split(theta)
             y = _poly_eval(np.concatenate([a, [1.0]]), zeta)

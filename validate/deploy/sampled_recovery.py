@@ -84,7 +84,7 @@ def tustin_preimage(Kd):
     """
     if not isinstance(Kd, ct.StateSpace) or Kd.isctime():
         raise SystemTypeError("tustin_preimage: expected a discrete control.StateSpace")
-    from derive.lti import bilinear_to_continuous
+    from derive.lti import bilinear_to_continuous, tustin_constant
     ts = float(Kd.dt)
     Ad, Bd, Cd, Dd = (np.asarray(m, float) for m in (Kd.A, Kd.B, Kd.C, Kd.D))
     n = Ad.shape[0]
@@ -94,7 +94,8 @@ def tustin_preimage(Kd):
         raise InputError("tustin_preimage: the discrete controller has a pole at z = -1 (no Tustin preimage)")
     # G_c(sigma) = K_d((1 + sigma)/(1 - sigma)); Tustin's z = (1 + s Ts/2)/(1 - s Ts/2): sigma = s Ts/2
     A, B, C, D = bilinear_to_continuous(Ad, Bd, Cd, Dd)
-    return ct.ss((2.0 / ts) * A, (2.0 / ts) * B, C, D)
+    c = tustin_constant(ts)
+    return ct.ss(c * A, c * B, C, D)
 
 
 @dataclass(frozen=True)

@@ -47,7 +47,7 @@ import numpy as np
 
 from derive.checks import positive_number
 from derive.errors import InputError, SystemTypeError
-from derive.lti import ss_zpk
+from derive.lti import ss_zpk, tustin_roots
 
 from validate.deploy.discretise import DiscreteController
 
@@ -64,20 +64,13 @@ def _f32(x):
 def _discrete_zeros_poles(dc):
     """Zeros and poles of the sampled controller.
 
-    Tustin maps every root exactly, z = (c + s)/(c - s) with c = 2/Ts (or
-    w0/tan(w0 Ts/2) when prewarped at w0), and puts the n - m zeros at
-    infinity at z = -1; so they are mapped from the continuous roots rather
-    than recomputed from the discrete matrices (where a multiple zero at
-    -1 would scatter by eps^(1/k)).  ZOH poles are exp(p Ts); its sampling
-    zeros have no closed form and come from the discrete state space.
+    Tustin's are the images of the continuous roots (:func:`derive.lti.tustin_roots`: exact,
+    where the discrete matrices would scatter a multiple zero at -1).  ZOH poles are
+    exp(p Ts); its sampling zeros have no closed form and come from the discrete state space.
     """
     zc, pc, _ = ss_zpk(dc.continuous, what="controller")
     if dc.method == "tustin":
-        c = 2.0 / dc.ts if dc.prewarp is None else dc.prewarp / math.tan(dc.prewarp * dc.ts / 2.0)
-        zd = (c + zc) / (c - zc)
-        pd = (c + pc) / (c - pc)
-        zd = np.concatenate([zd, -np.ones(len(pc) - len(zc))])
-        return zd, pd
+        return tustin_roots(zc, pc, dc.ts, dc.prewarp)
     zd, _, _ = ss_zpk(dc.discrete, what="controller")
     return zd, np.exp(pc * dc.ts)
 

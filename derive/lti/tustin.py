@@ -1,0 +1,37 @@
+"""Tustin's bilinear map s = c (z - 1)/(z + 1): its constant and the images of the roots.
+
+c = 2/Ts, or c = w0/tan(w0 Ts/2) when prewarped at w0 (the sampled response then equals the
+continuous one at w0 exactly).  A root s maps to z = (c + s)/(c - s); the n - m zeros of a
+proper K(s) at infinity map to z = -1.  Mapping the continuous roots is exact, where
+recomputing the zeros of the discrete matrices scatters a k-fold zero at -1 by about
+eps^(1/k).
+
+References
+----------
+K. J. Astrom, B. Wittenmark, Computer-Controlled Systems, 3rd ed., 1997, section 8.2.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["tustin_constant", "tustin_roots"]
+
+
+def tustin_constant(ts, prewarp=None):
+    """``c = tustin_constant(ts, prewarp=None)``: 2/Ts, or w0/tan(w0 Ts/2) prewarped at w0 (rad/s)."""
+    return 2.0 / ts if prewarp is None else prewarp / math.tan(prewarp * ts / 2.0)
+
+
+def tustin_roots(zeros, poles, ts, prewarp=None):
+    """``zd, pd = tustin_roots(zeros, poles, ts)``: the Tustin images of a proper K(s)'s roots.
+
+    z = (c + s)/(c - s) for every root, and len(poles) - len(zeros) further zeros at z = -1.
+    """
+    c = tustin_constant(ts, prewarp)
+    zeros, poles = np.asarray(zeros, dtype=complex), np.asarray(poles, dtype=complex)
+    zd = (c + zeros) / (c - zeros)
+    pd = (c + poles) / (c - poles)
+    return np.concatenate([zd, -np.ones(len(poles) - len(zeros))]), pd
