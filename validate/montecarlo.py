@@ -57,7 +57,7 @@ import numpy as np
 from scipy import stats
 from threadpoolctl import threadpool_limits
 
-from derive.checks import positive_number
+from derive.checks import is_finite_real, positive_number
 from derive.errors import InputError, SystemTypeError
 from derive.params import ParameterSet
 from derive.lti import as_siso
@@ -381,10 +381,10 @@ def check_monte_carlo(parameter_set, n, seed=0, sampled=False, Ts=0.01, tilt_deg
         problems.append(f"--monte-carlo: expected a number of samples >= 1 but found {n!r}")
     if not (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0):
         problems.append(f"--seed: expected an integer >= 0 but found {seed!r}")
-    if not (isinstance(tilt_deg, (int, float)) and math.isfinite(tilt_deg) and 0 < tilt_deg < 60):
+    if not (is_finite_real(tilt_deg) and 0 < tilt_deg < 60):
         problems.append(f"--tilt: expected an initial tilt in (0, 60) deg but found {tilt_deg!r}")
     positive_number(Ts, "--ts", "seconds", problems)
-    if not (isinstance(t_sim, (int, float)) and math.isfinite(t_sim) and t_sim >= 2 * SETTLE_WINDOW):
+    if not (is_finite_real(t_sim) and t_sim >= 2 * SETTLE_WINDOW):
         problems.append(f"t_sim: expected a horizon >= {2 * SETTLE_WINDOW:g} s but found {t_sim!r}")
     tol = parameter_set.tolerance
     if tol.delay != (0.0, 0.0):

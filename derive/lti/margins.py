@@ -41,6 +41,7 @@ import control as ct
 import numpy as np
 import scipy.optimize as so
 
+from derive.checks import is_finite_real
 from derive.errors import InputError
 from derive.lti.freqresp import freqresp
 from derive.lti.interconnect import closed_loop_system
@@ -158,7 +159,7 @@ def disk_margin_closed_loop(sys, skew=0.0):
     ----------
     Seiler, Packard & Gahinet (2020), section "Disk margins".
     """
-    if not (isinstance(skew, (int, float)) and math.isfinite(skew)):
+    if not is_finite_real(skew):
         raise InputError(f"skew: expected a finite number but found {skew!r}")
     C, D = np.asarray(sys.C, float), np.asarray(sys.D, float)
     if skew == 0.0:
