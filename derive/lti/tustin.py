@@ -31,7 +31,7 @@ def tustin_roots(zeros, poles, ts, prewarp=None):
     z = (c + s)/(c - s) for every root, and len(poles) - len(zeros) further zeros at z = -1.
     """
     c = tustin_constant(ts, prewarp)
-    zeros, poles = np.asarray(zeros, dtype=complex), np.asarray(poles, dtype=complex)
+    zeros, poles = np.asarray(zeros), np.asarray(poles)  # real roots stay real: same rounding as the formula
     zd = (c + zeros) / (c - zeros)
     pd = (c + poles) / (c - poles)
     return np.concatenate([zd, -np.ones(len(poles) - len(zeros))]), pd

@@ -63,7 +63,7 @@ def ss_zpk(sys, minimal_tol=None, what="ss_zpk", zeros=None, poles=None):
         raise InputError(f"{what}: expected both zeros and poles or neither but found only "
                          f"{'zeros' if poles is None else 'poles'}")
     if zeros is not None:
-        zeros, poles = np.asarray(zeros, dtype=complex), np.asarray(poles, dtype=complex)
+        zeros, poles = np.asarray(zeros), np.asarray(poles)
         return zeros, poles, (_gain(sys, zeros, poles) if sys.nstates else float(sys.D[0, 0]))
     if minimal_tol is not None and sys.nstates:
         sys = ct.minreal(sys, tol=minimal_tol, verbose=False)
