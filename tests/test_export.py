@@ -475,7 +475,7 @@ def test_sampled_plant_with_compute_delay_matches_piecewise_integration(params):
         u_prev = u[k]
         z = Ad @ z + Bd[:, 0] * u[k]
         assert (Cd @ z)[0] == pytest.approx((C @ x)[0], rel=1e-8, abs=1e-13)
-    with pytest.raises(InputError, match=r"compute delay must lie in \[0, Ts\) = \[0, 0.01\) s but found 0.02"):
+    with pytest.raises(InputError, match=r"compute delay must lie in \[0, Ts\] = \[0, 0.01\] s but found 0.02"):
         deploy.sampled_plant(G, TS, 0.02)
 
 
@@ -494,8 +494,9 @@ def test_half_a_millisecond_of_compute_delay_destabilises_case3_at_10ms(ncfmr2, 
 
 @pytest.mark.parametrize("delay, message", [
     ("0.0005", r"case3: the discrete closed loop at Ts = 0.01 s \(tustin, compute delay 0.0005 s\) is unstable"),
-    ("0.01", r"compute delay must lie in \[0, Ts\) = \[0, 0.01\) s but found 0.01"),
-    ("-1e-3", r"compute delay must lie in \[0, Ts\)"),
+    ("0.01", r"\(tustin, compute delay 0.01 s\) is unstable"),  # one whole sample: z^-1 in the loop
+    ("0.0101", r"compute delay must lie in \[0, Ts\] = \[0, 0.01\] s but found 0.0101"),
+    ("-1e-3", r"compute delay must lie in \[0, Ts\]"),
 ])
 def test_cli_export_compute_delay_errors(tmp_path, capsys, delay, message):
     status = main(["export", "--controller", "paper:ncfmr2", "--prewarp", "150", f"--compute-delay={delay}",

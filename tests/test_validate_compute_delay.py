@@ -18,7 +18,7 @@ from derive.params import load_parameters
 from validate import deploy
 from validate.cli import main
 from validate.recoverable import _sampled_gate, recoverable_tilt
-from validate.simulator import ClosedLoopSimulator
+from validate.simulator import ClosedLoopSimulator, DiscreteStep
 
 TS = 0.01  # s, paper section 4.3
 DEG = math.pi / 180
@@ -85,8 +85,9 @@ def test_recoverable_tilt_with_a_delay_runs_the_tail_with_the_held_voltage(ncfmr
 
 
 @pytest.mark.parametrize("kw, match", [
-    ({"sampled": True, "compute_delay": 0.01}, r"compute_delay: expected 0 <= delay < Ts = 0.01 s"),
-    ({"sampled": True, "compute_delay": -1e-3}, r"compute_delay: expected 0 <= delay < Ts"),
+    ({"sampled": True, "compute_delay": 0.0101}, r"compute delay must lie in \[0, Ts\] = \[0, 0.01\] s"),
+    ({"sampled": True, "compute_delay": -1e-3}, r"compute delay must lie in \[0, Ts\]"),
+    ({"sampled": True, "compute_delay": "1e-3"}, r"compute_delay: expected a number of seconds"),
     ({"compute_delay": 1e-3}, r"a computation delay needs the sampled controller"),
 ])
 def test_simulator_rejects_bad_delays(ncfmr2, kw, match):
@@ -97,8 +98,8 @@ def test_simulator_rejects_bad_delays(ncfmr2, kw, match):
 @pytest.mark.parametrize("argv, message", [
     (["--compute-delay", "0.001"], r"--compute-delay and --pil apply to the sampled controller: add --sampled"),
     (["--pil"], r"--compute-delay and --pil apply to the sampled controller: add --sampled"),
-    (["--sampled", "--compute-delay", "0.01"], r"--compute-delay: expected 0 <= delay < Ts = 0.01 s but found 0.01"),
-    (["--sampled", "--compute-delay", "nan"], r"--compute-delay: expected 0 <= delay < Ts"),
+    (["--sampled", "--compute-delay", "0.011"], r"compute delay must lie in [0, Ts] = [0, 0.01] s but found 0.011"),
+    (["--sampled", "--compute-delay", "nan"], r"compute delay must lie in [0, Ts]"),
 ])
 def test_cli_validate_bad_delay_exit_2(capsys, argv, message):
     assert main(["validate", "--controller", "paper:ncfmr2"] + argv) == 2
@@ -125,3 +126,37 @@ def test_cli_validate_sampled_pil_uses_the_measured_delay(capsys):
     assert p["compute_delay_measured"] == p["cycles_worst"] / 16e6 < 0.1 * TS
     assert report["compute_delay"] == pytest.approx(0.0001 + p["compute_delay_measured"], rel=1e-12)
     assert report["sampled"] and all(c["recoverable_tilt_deg"] >= 0 for c in report["cases"].values())
+
+
+def test_a_delay_of_one_whole_sample_is_the_zoh_plant_times_one_sample():
+    # tau = Ts: the new duty lands at the next sample instant, i.e. z^-1 G_zoh(z) exactly
+    G = linear_plant(load_parameters().nominal).ss
+    Gd = deploy.sampled_plant(G, TS, TS)
+    ref = ct.sample_system(G, TS, method="zoh") * ct.tf([1], [1, 0], TS)
+    z = np.exp(1j * np.linspace(1e-3, np.pi, 200))
+    assert np.allclose(Gd(z), ref(z), rtol=1e-9, atol=0)
+    assert np.allclose(Gd(z), deploy.sampled_plant(G, TS, TS * (1 - 1e-9))(z), rtol=1e-6)  # continuous in tau
+
+
+@pytest.mark.parametrize("engine", ["casadi", "steps"])
+def test_one_whole_sample_of_delay_in_both_simulator_engines_matches_the_linear_loop(ncfmr2, engine):
+    # the delayed linear loop with ncfmr2 at 10 ms is unstable (|z| > 1, the reason a design for the
+    # delayed loop is needed), so a short run from a tiny tilt is compared sample by sample
+    vehicle = load_parameters().nominal
+    a0 = 1e-5 * DEG
+    Kd = ct.sample_system(ncfmr2, TS, method="tustin")
+    if engine == "casadi":
+        sim = ClosedLoopSimulator(ncfmr2, sampled=True, Ts=TS, compute_delay=TS)
+    else:
+        sim = ClosedLoopSimulator(DiscreteStep(Kd, u_max=vehicle.U_max), compute_delay=TS)
+    res = sim.simulate([a0, 0.0, 0.0], 0.3, params=vehicle)
+    A_cl = closed_loop_system(deploy.sampled_plant(linear_plant(vehicle).ss, TS, TS), Kd).A
+    x = np.zeros(A_cl.shape[0])
+    x[0] = a0
+    lin = []
+    for _ in range(res.alpha.shape[1]):
+        lin.append(x[0])
+        x = A_cl @ x
+    assert np.max(np.abs(res.U)) < 1.0
+    assert np.max(np.abs(res.alpha[0] - np.array(lin))) <= 1e-3 * np.max(np.abs(lin))
+    assert res.alpha[0, 1] == pytest.approx(lin[1], rel=1e-6)  # nothing applied during the first sample

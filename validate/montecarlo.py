@@ -65,7 +65,7 @@ from derive.tolerance import Tolerances, draw_samples
 
 from .engine import executor
 from .recoverable import DEG, linear_gate, recovered, tail_steps
-from .simulator import ClosedLoopSimulator, SensorModel
+from .simulator import ClosedLoopSimulator, SensorModel, check_compute_delay
 
 __all__ = ["CHUNK", "MonteCarloCase", "MonteCarloStudy", "monte_carlo", "wilson_interval", "run_chunk",
            "monte_carlo_figure", "format_study", "check_monte_carlo", "T_SIM", "SETTLE_WINDOW", "WORST"]
@@ -364,8 +364,9 @@ def monte_carlo(controller, parameter_set, n, seed=0, sampled=False, Ts=0.01, ti
     check_monte_carlo(parameter_set, n, seed, sampled, Ts, tilt_deg, t_sim)
     tol = parameter_set.tolerance
     if compute_delay and tol.delay == (0.0, 0.0):
-        if not (sampled and 0 < compute_delay < Ts):
-            raise InputError(f"compute_delay: expected the sampled loop and 0 <= delay < Ts but found {compute_delay!r}")
+        if not sampled:
+            raise InputError(f"compute_delay: a computation delay needs the sampled loop but found {compute_delay!r}")
+        check_compute_delay(compute_delay, Ts)
         tol = dataclasses.replace(tol, delay=(float(compute_delay), float(compute_delay)))
     mats = tuple(tuple(map(tuple, np.asarray(m, float))) for m in (Ak, Bk, Ck, Dk))
     return _study(controller, parameter_set, n, seed, sampled, Ts, tilt_deg, t_sim, workers, scheduler, name,

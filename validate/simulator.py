@@ -208,13 +208,19 @@ RECOVERED_ON_BOARD = SuccessRule(band_deg=0.5, settle_window=1.0, fall_deg=10.0,
 
 
 def check_compute_delay(compute_delay, ts):
-    """``tau = check_compute_delay(tau, ts)``: a computation delay in [0, Ts) s, else :class:`InputError`."""
+    """``tau = check_compute_delay(tau, ts)``: a computation delay in [0, Ts] s, else :class:`InputError`.
+
+    tau is the time from the sample instant to the new U (sensor read and
+    computation); the previous U is held until then.  tau = Ts is one whole
+    sample of delay: the new duty lands at the next sample instant (the
+    ``delay = 1`` of the parameter file's ``[requirements]``).
+    """
     try:
         tau = float(compute_delay)
     except (TypeError, ValueError):
         raise InputError(f"compute delay must be a number of seconds but found {compute_delay!r}") from None
-    if not math.isfinite(tau) or not 0.0 <= tau < ts:
-        raise InputError(f"compute delay must lie in [0, Ts) = [0, {ts:g}) s but found {compute_delay!r}")
+    if not math.isfinite(tau) or not 0.0 <= tau <= ts:
+        raise InputError(f"compute delay must lie in [0, Ts] = [0, {ts:g}] s but found {compute_delay!r}")
     return tau
 
 
@@ -473,7 +479,7 @@ class ClosedLoopSimulator:
         plant only when sampled).
     compute_delay : float
         Sampled or ControllerStep loops: time (s) from the sample instant to the new U (sensor
-        read and computation), 0 <= delay < Ts; the previous U is held until then.
+        read and computation), 0 <= delay <= Ts (Ts: one whole sample); the previous U is held until then.
     delay_per_trajectory : bool
         Sampled only: the delay is given per trajectory to
         :meth:`simulate` instead (a parameter of the compiled integrator);
@@ -513,8 +519,9 @@ class ClosedLoopSimulator:
         self._K, self._T = sparse_realisation(controller)
         self.sampled = bool(sampled)
         self.Ts = float(Ts)
-        if not (isinstance(compute_delay, (int, float)) and 0.0 <= compute_delay < self.Ts):
-            raise InputError(f"compute_delay: expected 0 <= delay < Ts = {self.Ts} s but found {compute_delay!r}")
+        if isinstance(compute_delay, bool) or not isinstance(compute_delay, (int, float)):
+            raise InputError(f"compute_delay: expected a number of seconds but found {compute_delay!r}")
+        compute_delay = check_compute_delay(compute_delay, self.Ts)
         if compute_delay and not self.sampled:
             raise InputError("compute_delay: a computation delay needs the sampled controller (sampled=True)")
         self.compute_delay = float(compute_delay)
@@ -563,7 +570,9 @@ class ClosedLoopSimulator:
     def _simulate_steps(self, x0, nsamp, P, umax, sensor, record_every):
         """Sample by sample: measure, ``controller.step``, quantise U, hold it over Ts (RK4 substeps)."""
         ctrl, ts, tau, m = self.controller, self.Ts, self.compute_delay, self.substeps
-        if tau > 0:
+        if tau >= ts:  # one whole sample: the previous U over the whole period
+            F1, F2 = rk4_hold_function(ts, m), (lambda x, _u, _p: x)
+        elif tau > 0:
             n1 = max(1, int(round(m * tau / ts)))
             F1, F2 = rk4_hold_function(tau, n1), rk4_hold_function(ts - tau, max(1, m - n1))
         else:
@@ -819,8 +828,8 @@ class ClosedLoopSimulator:
             nseq = nseq + bias[:, None]
         if self.delay_per_trajectory:
             dl = np.broadcast_to(np.asarray(0.0 if compute_delay is None else compute_delay, float), (nb,))
-            if not np.all((dl >= 0) & (dl < self.Ts)):
-                raise InputError(f"compute_delay: expected delays in [0, Ts) = [0, {self.Ts:g}) s but found {dl}")
+            if not np.all((dl >= 0) & (dl <= self.Ts)):
+                raise InputError(f"compute_delay: expected delays in [0, Ts] = [0, {self.Ts:g}] s but found {dl}")
             P = np.hstack([P, dl[:, None]])
         elif compute_delay is not None:
             raise InputError("compute_delay: per-trajectory delays need ClosedLoopSimulator(delay_per_trajectory=True)")

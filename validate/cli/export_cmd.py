@@ -53,7 +53,7 @@ def register(subparsers):
                    help="write the code even if a discrete closed loop is unstable (with a warning)")
     p.add_argument("--compute-delay", default="0", dest="compute_delay", metavar="SECONDS",
                    help="time from the sample instant to the new PWM duty (sensor read + computation), "
-                        "0 <= delay < Ts; default 0")
+                        "0 <= delay <= Ts (Ts: one whole sample, the new duty lands at the next sample); default 0")
     p.add_argument("--simulate", default=None, metavar="SECONDS",
                    help="also run the nonlinear vehicle from a 2 deg tilt for this long, continuous and "
                         "sampled (10 ms, sensor noise and quantisation) side by side")

@@ -55,7 +55,7 @@ def register(subparsers):
                    help="sampling period of --sampled in s (default 0.01, the paper's Arduino loop)")
     p.add_argument("--compute-delay", type=float, default=0.0, dest="compute_delay", metavar="SECONDS",
                    help="with --sampled: time from the sample instant to the new U (sensor read + computation), "
-                        "0 <= delay < Ts; default 0")
+                        "0 <= delay <= Ts (Ts: one whole sample, the new duty lands at the next sample); default 0")
     p.add_argument("--pil", action="store_true",
                    help="with --sampled: add the worst step time of the exported code measured on the simulated "
                         "ATmega328P (avr-gcc, simavr) to --compute-delay")
@@ -119,8 +119,8 @@ def _run(args):
     delay = args.compute_delay
     if (delay or args.pil) and not args.sampled:
         raise InputError("--compute-delay and --pil apply to the sampled controller: add --sampled")
-    if not (math.isfinite(delay) and 0 <= delay < args.ts):
-        raise InputError(f"--compute-delay: expected 0 <= delay < Ts = {args.ts:g} s but found {delay}")
+    from validate.simulator import check_compute_delay
+    check_compute_delay(delay, args.ts)
     tools = None
     if args.pil:
         from validate.deploy import pil

@@ -266,17 +266,21 @@ def sampled_plant(plant, ts, compute_delay=0.0):
     held until then:  x+ = Phi x + Gamma0 u + Gamma1 u_prev, u_prev+ = u,
     with Phi = Phi(Ts - tau) Phi(tau), Gamma1 = Phi(Ts - tau) Gamma(tau),
     Gamma0 = Gamma(Ts - tau), each piece from :func:`control.sample_system`
-    (ZOH).  The extra state is u_prev.
+    (ZOH).  The extra state is u_prev.  tau = Ts is one whole sample
+    (Phi(0) = I, Gamma(0) = 0): the ZOH plant times z^-1.
     """
     ts = check_ts(ts)
     tau = check_compute_delay(compute_delay, ts)
     if tau == 0.0:
         return ct.sample_system(plant, ts, method="zoh")
     first = ct.sample_system(plant, tau, method="zoh")
-    second = ct.sample_system(plant, ts - tau, method="zoh")
     P1, G1 = np.asarray(first.A, float), np.asarray(first.B, float)
-    P2, G2 = np.asarray(second.A, float), np.asarray(second.B, float)
     n, m = P1.shape[0], G1.shape[1]
+    if tau < ts:
+        second = ct.sample_system(plant, ts - tau, method="zoh")
+        P2, G2 = np.asarray(second.A, float), np.asarray(second.B, float)
+    else:
+        P2, G2 = np.eye(n), np.zeros((n, m))
     A = np.block([[P2 @ P1, P2 @ G1], [np.zeros((m, n)), np.zeros((m, m))]])
     B = np.vstack([G2, np.eye(m)])
     C = np.hstack([np.asarray(plant.C, float), np.zeros((plant.noutputs, m))])
@@ -295,7 +299,7 @@ def sampled_closed_loop(dc, params=None, compute_delay=0.0):
     ----------
     dc : DiscreteController
     params : ParameterSet, optional (default :func:`derive.params.load_parameters`)
-    compute_delay : float, s in [0, Ts)
+    compute_delay : float, s in [0, Ts] (Ts: one whole sample)
 
     Returns
     -------

@@ -317,14 +317,21 @@ def _front_recommendation_section(report, rec):
               f"controller recovers more than the limit ratio ({min(ratios):.4f}..{max(ratios):.4f} here) of the "
               "undelayed limit.", ""]
     params = _file_name(report.parameters_source)
+    delay = _export_delay(rec)
     cmd = (f"flywheel-bike export --controller controller/recommended.json --params {params} "
-           f"--ts {rec.ts:g} --out controller")
+           f"--ts {rec.ts:g}" + (f" --compute-delay {delay:g}" if delay else "") + " --out controller")
     L += ["The controller file is `controller/recommended.json` (discrete, with `dt`: `export` uses it as it "
           "is); its C99 code for the board is `controller/flywheel_bike_controller.h` and `.c`. Run in this "
-          "directory (with the parameter file beside it), this command reproduces them:", "", "```", cmd, "```", "",
-          f"`export` checks the sampled loop without the whole-sample delay (its `--compute-delay` is below one "
-          f"sample); the loop with {req.delay} sample(s) of delay is the certificate above.", ""]
+          "directory (with the parameter file beside it), this command reproduces them"
+          + (f" and checks the sampled loop with the delay ({req.delay} sample(s) = {delay:g} s: the new duty "
+             "lands at the next sample instant)" if delay else "") + ":", "", "```", cmd, "```", ""]
     return L
+
+
+def _export_delay(rec):
+    """The computation delay (s) ``export`` checks the recommended controller with: the front point's
+    whole samples of delay (d Ts), or the rule-based choice's own."""
+    return rec.delay_samples * rec.ts if rec.point is not None else rec.compute_delay
 
 
 def _recommendation_section(report, rec):
@@ -479,7 +486,7 @@ def _write_controller(build, report, rec):
         meta["delay_samples"] = rec.delay_samples
     path = save_controller(ctrl_dir / "recommended.json", K, metadata=meta, name=rec.name)
     export_controller(load_controller(str(path)), ts=rec.ts, params=report.parameter_set, out=ctrl_dir,
-                      compute_delay=0.0 if rec.point is not None else rec.compute_delay)
+                      compute_delay=_export_delay(rec))
 
 
 def write_run_outputs(report, claims, out_dir, timings=None, recommendation=None):
