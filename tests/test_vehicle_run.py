@@ -6,6 +6,9 @@ pipeline runs once per module (slow).
 """
 
 import json
+import re
+import shlex
+import shutil
 from pathlib import Path
 
 import control as ct
@@ -194,17 +197,23 @@ def test_results_json_is_portable_and_versioned(results):
     assert not [s for s in strings(results) if s.startswith("/") or str(SMALL.parent) in s]
 
 
-def test_c_files_are_what_export_writes(out_dir, tmp_path, capsys):
+def test_c_files_are_what_export_writes(out_dir, tmp_path, capsys, monkeypatch):
     ctrl = out_dir / "controller"
     names = sorted(p.name for p in ctrl.iterdir())
     assert names == ["flywheel_bike_controller.c", "flywheel_bike_controller.h", "recommended.json"]
     md = (out_dir / "report.md").read_text()
     assert md.startswith("# flywheel-bike report") and "## Recommended controller" in md.split("## Controllers")[0]
-    assert "flywheel-bike export --controller controller/recommended.json --params small_vehicle.toml" in md
-    assert main(["export", "--controller", str(ctrl / "recommended.json"), "--params", str(SMALL),
-                 "--ts", "0.01", "--out", str(tmp_path)]) == 0
+    # the command report.md prints, run in a copy of the report directory with the parameter file beside
+    # it, writes the same C files byte for byte (and re-checks the loop with the whole sample of delay)
+    cmd = re.search(r"```\n(flywheel-bike export [^\n]*)\n```", md).group(1)
+    assert "--compute-delay 0.01" in cmd  # one sample of delay at Ts = 10 ms (the default requirements)
+    here = tmp_path / "copy"
+    shutil.copytree(ctrl, here / "controller")
+    shutil.copy(SMALL, here / SMALL.name)
+    monkeypatch.chdir(here)
+    argv = shlex.split(cmd)[1:]
+    argv[argv.index("--out") + 1] = "again"
+    assert main(argv) == 0
     capsys.readouterr()
     for name in ("flywheel_bike_controller.c", "flywheel_bike_controller.h"):
-        ours = [ln for ln in (ctrl / name).read_text().splitlines() if "source:" not in ln]
-        theirs = [ln for ln in (tmp_path / name).read_text().splitlines() if "source:" not in ln]
-        assert ours == theirs, name
+        assert (here / "again" / name).read_bytes() == (ctrl / name).read_bytes(), name

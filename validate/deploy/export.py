@@ -59,12 +59,13 @@ def _pairs(z):
 
 def export_controller(spec, ts=deploy.DEFAULT_TS, method="tustin", prewarp=None, anti_windup="conditioning",
                       u_max=None, params=None, out=".", allow_unstable=False, write=True, simulate=None,
-                      compute_delay=0.0, pil=False):
+                      compute_delay=0.0, pil=False, source=None):
     """``report, caught = export_controller("paper:ncfmr2", ts=0.01)``: the whole export, checked.
 
     Returns the JSON-ready report (a dict, the ``--json`` schema) and the
     list of warning texts.  Raises the first failed check's error before
-    anything is written.
+    anything is written.  ``source`` names the controller in the C files'
+    header (default: the spec, or the name of a loaded controller).
     """
     ts = deploy.check_ts(ts)
     simulation = None
@@ -98,7 +99,7 @@ def export_controller(spec, ts=deploy.DEFAULT_TS, method="tustin", prewarp=None,
         simulation = deploy.upright_table(real, params, t_final=simulate, compute_delay=check.compute_delay)
     files = []
     if write:
-        code = codegen.generate_c(real, source_text=f"source: {spec if isinstance(spec, str) else name}")
+        code = codegen.generate_c(real, source_text=f"source: {source or (spec if isinstance(spec, str) else name)}")
         files = [str(p) for p in codegen.write_c(code, out)]
     report = {
         "controller": name,

@@ -486,7 +486,7 @@ def _write_controller(build, report, rec):
         meta["delay_samples"] = rec.delay_samples
     path = save_controller(ctrl_dir / "recommended.json", K, metadata=meta, name=rec.name)
     export_controller(load_controller(str(path)), ts=rec.ts, params=report.parameter_set, out=ctrl_dir,
-                      compute_delay=_export_delay(rec))
+                      compute_delay=_export_delay(rec), source="controller/recommended.json")
 
 
 def write_run_outputs(report, claims, out_dir, timings=None, recommendation=None):
