@@ -50,6 +50,7 @@ import numpy as np
 
 from derive.errors import AssumptionError, InfeasibleError, SystemTypeError
 
+from .conic import solve_conic
 from .scaling import prescale, unscale_controller
 
 __all__ = ["hinfsyn_lmi", "LmiSolution", "synthesize_lmi"]
@@ -73,6 +74,9 @@ class LmiSolution:
         cond(I - X Y) of the reconstruction.
     solve_time : float
         seconds spent in the two SDPs.
+    solver_status : tuple of str
+        cvxpy's status of the two SDPs (``optimal`` or ``optimal_inaccurate``;
+        the controller is certified afterwards either way, :mod:`synth.conic`).
     """
 
     K: ct.StateSpace
@@ -82,6 +86,7 @@ class LmiSolution:
     coupling: float
     condition_number: float
     solve_time: float
+    solver_status: tuple = ()
 
 
 def _blocks(P, nmeas, ncon):
@@ -131,14 +136,14 @@ def _solve(blocks, gamma=None, coupling=1.0, eps=1e-7):
         obj = cp.Minimize(cp.trace(X) + cp.trace(Y))
     prob = cp.Problem(obj, cons)
     try:
-        prob.solve(solver=cp.CLARABEL)
+        status = solve_conic(prob)
     except cp.error.SolverError as exc:
         raise InfeasibleError(f"LMI H-inf synthesis: clarabel failed ({exc})") from None
     if prob.status not in ("optimal", "optimal_inaccurate"):
         level = "minimal gamma" if gamma is None else f"gamma = {gamma:.6g}"
         raise InfeasibleError(f"LMI H-inf synthesis: no solution at {level} (solver status {prob.status})")
     gv = float(g.value) if gamma is None else float(gamma)
-    return gv, X.value, Y.value, Ah.value, Bh.value, Ch.value, Dh.value
+    return gv, X.value, Y.value, Ah.value, Bh.value, Ch.value, Dh.value, status
 
 
 def _reconstruct(blocks, X, Y, Ah, Bh, Ch, Dh):
@@ -195,7 +200,8 @@ def hinfsyn_lmi(P, nmeas=1, ncon=1, backoff=1.02, coupling=1.01):
     sp = prescale(P, nmeas, ncon)
     bb = _blocks(sp.P, nmeas, ncon)
     t0 = time.perf_counter()
-    g_opt = _solve(bb)[0]
+    first = _solve(bb)
+    g_opt = first[0]
     level = backoff * g_opt
     rho = coupling
     last = None
@@ -209,10 +215,11 @@ def hinfsyn_lmi(P, nmeas=1, ncon=1, backoff=1.02, coupling=1.01):
     else:
         raise last
     t1 = time.perf_counter()
-    Kb, cond = _reconstruct(bb, *sol[1:])
+    Kb, cond = _reconstruct(bb, *sol[1:7])
     K = unscale_controller(Kb, sp)
     return LmiSolution(K=K, gamma=float(level), gamma_opt=float(g_opt), backoff=float(backoff),
-                       coupling=float(rho), condition_number=cond, solve_time=t1 - t0)
+                       coupling=float(rho), condition_number=cond, solve_time=t1 - t0,
+                       solver_status=(first[7], sol[7]))
 
 
 def synthesize_lmi(G, weights, plant_name="plant", backoff=1.02, coupling=1.01):
@@ -232,6 +239,7 @@ def synthesize_lmi(G, weights, plant_name="plant", backoff=1.02, coupling=1.01):
     details = (("backoff", sol.backoff), ("coupling", sol.coupling),
                ("condition_number", sol.condition_number), ("solve_time", sol.solve_time),
                ("fastest_controller_pole", float(np.min(kp.real)) if kp.size else None),
-               ("solver", "cvxpy/clarabel, Scherer change of variables"))
+               ("solver", "cvxpy/clarabel, Scherer change of variables"),
+               ("solver_status", ", ".join(sol.solver_status)))
     return certify("lmi", G, sol.K, weights, gamma=sol.gamma, gamma_opt=sol.gamma_opt,
                    plant_name=plant_name, details=details)

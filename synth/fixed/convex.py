@@ -41,11 +41,10 @@ Optim. Eng. 17 (2016) 263-287.
 
 from __future__ import annotations
 
-import warnings
-
 import cvxpy as cp
 import numpy as np
 
+from synth.conic import solve_conic
 from synth.fixed.core import grid_objective
 from synth.fixed.seeds import closed_loop_abscissas
 
@@ -129,12 +128,8 @@ class ConvexConcaveProblem:
         self.pc.value = theta_c
         self.prho.value = rho * (np.abs(theta_c) + 1.0)
         try:
-            with warnings.catch_warnings():
-                # cvxpy's "Solution may be inaccurate" (status optimal_inaccurate): a round's step
-                # is accepted only by the exact re-evaluation that follows, so the note says nothing
-                # the caller can act on
-                warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
-                self.problem.solve(solver=cp.CLARABEL)
+            # an optimal_inaccurate step is accepted only by the exact re-evaluation that follows
+            solve_conic(self.problem)
         except cp.error.SolverError:
             return None, np.inf
         if self.theta.value is None or self.problem.status not in ("optimal", "optimal_inaccurate"):

@@ -366,8 +366,13 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
         start = ticks()
         heartbeat.track(f"validation of {n_assess} controllers on {len(parameter_set.cases)} load cases",
                         lambda: (ticks() - start, n_assess * per_job), unit="controller-case checks")
-        # the physical limit of each case once (not once per worker process), then the longest
-        # searches (highest order) first, so that they do not finish last
+        # longest jobs first, so that none of them starts last: the sampled loop's front (it needs
+        # only the controllers known now), the physical limit of each case once (not once per
+        # worker process), the searches (highest order first); then the assessments, the RH-inf
+        # designs first (their fast modes make the recoverable-tilt simulations the longest)
+        from validate.report.front import front_markers, front_section
+        front_job = pool.submit(front_section, parameter_set,
+                                tuple((k.key, k.ss) for k in controllers if k.origin in ("paper", "reduced")))
         limit_jobs = [(c.name, pool.submit(physical_limit, c.parameters)) for c in parameter_set.cases]
         req = parameter_set.requirements
         delayed_jobs = [(c.name, pool.submit(delayed_physical_limit, c.parameters, req.ts, req.delay))
@@ -375,14 +380,13 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
         fixed_jobs = {n: pool.submit(fixed_structure_search, parameter_set, order=n, weights=weights, seed=0)
                       for n in sorted(fixed_orders, reverse=True)}
         phys_limits = {name: job.result() for name, job in limit_jobs}
-        jobs = [(k, pool.submit(assess, k, parameter_set, weights, tick, limits=phys_limits,
-                                recovery="none" if (k.origin == "reduced" and not paper) else recovery))
-                for k in controllers]
+        first = {"synthesis": 0, "paper": 1}
+        submitted = {k.key: pool.submit(assess, k, parameter_set, weights, tick, limits=phys_limits,
+                                        recovery="none" if (k.origin == "reduced" and not paper) else recovery)
+                     for k in sorted(controllers, key=lambda k: first.get(k.origin, 2))}
+        jobs = [(k, submitted[k.key]) for k in controllers]
         ncfmr_job = (pool.submit(deployment_study, "paper:ncfmr2", prewarp=150.0, params=parameter_set)
                      if paper else None)
-        from validate.report.front import front_section
-        front_job = pool.submit(front_section, parameter_set,
-                                tuple((k.key, k.ss) for k in controllers if k.origin in ("paper", "reduced")))
         fixed_done, fixed_assess = {}, {}
         for n, job in fixed_jobs.items():
             r = fixed_done[n] = job.result()
@@ -394,6 +398,8 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
         say("[run]   fixed-structure search done")
         fixed_controllers = [fixed_assess[n][0] for n in fixed_orders]
         jobs += [fixed_assess[n] for n in fixed_orders]
+        # where the fixed-structure designs sit on the front: a job, not after the pool
+        markers_job = pool.submit(front_markers, parameter_set, tuple((k.key, k.ss) for k in fixed_controllers))
         fixed2_job = next((pool.submit(deployment_study, _named(k.ss, "fixed_2"), prewarp=None,
                                        params=parameter_set)
                            for k in fixed_controllers if k.key == "fixed:2"), None) if paper else None
@@ -407,10 +413,9 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
         front = front_job.result()
         front_recovery = _front_recovery(pool, front, parameter_set, phys_limits,
                                          {name: job.result() for name, job in delayed_jobs} or phys_limits)
+        fixed_markers = markers_job.result()
     from dataclasses import replace as _replace
-    from validate.report.front import front_markers
-    front = _replace(front, others=front.others + front_markers(
-        parameter_set, tuple((k.key, k.ss) for k in fixed_controllers), front.requirements))
+    front = _replace(front, others=front.others + fixed_markers)
     limits_deg = tuple((c.name, phys_limits[c.name].limit_deg) for c in parameter_set.cases)
     zhou2_sampled = (sampled_closed_loop(discretize("paper:zhou2", 0.01, "tustin"), parameter_set)
                      if paper else None)
