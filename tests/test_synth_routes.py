@@ -163,3 +163,24 @@ def test_verified_riccati_on_a_variant_where_unchecked_gamma_search_fails():
     assert abs(r.gamma_checked - r.gamma) <= 0.01 * r.gamma
     s = synthesize_lmi(G, W)
     assert abs(s.gamma_opt - r.gamma_opt) <= 0.01 * r.gamma_opt
+
+
+
+def test_lmi_inaccurate_solution_is_recorded_not_shown():
+    # the small vehicle's reconstruction SDP ends "optimal_inaccurate" (Clarabel): cvxpy's
+    # UserWarning about it must not reach the user; the status is in the details, and the
+    # controller is judged by the exact re-check (closed-loop poles, H-inf norm)
+    import warnings
+    from pathlib import Path
+
+    from synth.weights import weighted_objective
+    ps = load_parameters(str(Path(__file__).parent / "data" / "small_vehicle.toml"))
+    G, W = linear_plant(ps.nominal, "nominal").ss, default_weights(ps)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        res = synthesize_lmi(G, W, plant_name="nominal")
+    status = res.detail("solver_status").split(", ")
+    assert len(status) == 2 and set(status) <= {"optimal", "optimal_inaccurate"}
+    assert res.closed_loop_stable
+    assert res.gamma_checked == pytest.approx(hinf_norm(weighted_objective(G, res.controller, W))[0], rel=1e-9)
+    assert res.gamma_checked <= res.gamma

@@ -13,10 +13,8 @@ is killed with SIGKILL: ``prctl(PR_SET_PDEATHSIG, SIGKILL)`` on Linux, and on
 every system a thread that exits the worker within 0.5 s of its parent
 process changing (:func:`os.getppid`).
 
-BLAS runs single-threaded in every worker (and :func:`single_blas_thread` in
-the caller): the jobs' matrices are 3x3 to about 10x10, and a multi-threaded
-OpenBLAS makes each small product or matrix exponential up to 250x slower in
-CPU time (measured: scipy's ``expm`` of a 4x4 matrix, 2.6 ms against 0.01 ms).
+BLAS runs single-threaded in every worker (:mod:`derive.lti.threads`: the
+jobs' matrices are small).
 """
 
 from __future__ import annotations
@@ -33,9 +31,10 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 
 import control as ct
-from threadpoolctl import threadpool_limits
 
-__all__ = ["executor", "default_workers", "stop_on_signals", "tick", "ticks", "single_blas_thread"]
+from derive.lti.threads import limit_blas_threads
+
+__all__ = ["executor", "default_workers", "stop_on_signals", "tick", "ticks"]
 
 
 class _SerialExecutor:
@@ -82,14 +81,9 @@ def _watch_parent(parent_pid):
         time.sleep(0.5)
 
 
-def single_blas_thread():
-    """``with single_blas_thread(): ...``: one BLAS thread inside the block (module docstring)."""
-    return threadpool_limits(limits=1, user_api="blas")
-
-
 def _worker_init(parent_pid):
     """Run in each worker first: one BLAS thread, ignore SIGINT (the parent stops the pool), die with the parent."""
-    threadpool_limits(limits=1, user_api="blas")
+    limit_blas_threads()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     if sys.platform.startswith("linux"):

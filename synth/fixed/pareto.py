@@ -127,7 +127,7 @@ def pareto_front(parameter_set, order=2, spec=None, budgets=None, ks_max=None, s
     InfeasibleError
         no certified design at the smallest budget.
     """
-    from synth.fixed.sampled import single_blas_thread
+    from derive.lti.threads import single_blas_thread
     with single_blas_thread():
         return _pareto_front(parameter_set, order, spec, budgets, ks_max, structure, n_seeds, verbose, context)
 

@@ -70,6 +70,7 @@ from derive.errors import InfeasibleError, InputError
 
 from derive.lti import closed_loop_matrix, closed_loop_system, disk_margin, freqresp, hinf_norm, is_stable
 from derive.lti import tustin_constant
+from derive.lti.threads import single_blas_thread
 
 from derive.loadbox import load_box_of
 from synth.fixed.core import _poly_eval, controller_ss, make_structure, theta_from_ss
@@ -85,18 +86,6 @@ METHODS = ("tustin", "zoh")
 STABILITY_RATE = 1e-3
 #: Default dense grid of the load box used for certification (load mass x h_b).
 CERTIFY_BOX_GRID = (15, 15)
-
-
-def single_blas_thread():
-    """Context manager: one BLAS thread while the design runs (its matrices are at most 7 x 7, and a
-    threaded BLAS on a shared machine makes each small solve ~100x slower); uses threadpoolctl when
-    installed, else does nothing."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # pragma: no cover - optional
-        import contextlib
-        return contextlib.nullcontext()
-    return threadpool_limits(limits=1, user_api="blas")
 
 
 # --------------------------------------------------------------------------- specification

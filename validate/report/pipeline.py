@@ -47,6 +47,7 @@ from derive.io import Heartbeat, progress as _stderr
 from derive.linearize import linear_plant
 from derive.loadbox import load_box_of
 from derive.lti import hinf_norm
+from derive.lti.threads import single_blas_thread
 from derive.summary import derive_report
 from reduce import reduce as reduce_controller
 from reduce.paper_tables import compare_with_paper as compare_tables
@@ -59,7 +60,7 @@ from validate.closed_loop import analyze_closed_loop
 from validate.recoverable import delayed_physical_limit, physical_limit
 from validate.deploy import deployment_study, discretize, sampled_closed_loop
 from validate.engine import default_workers, executor
-from validate.parallel import single_blas_thread, tick, ticks
+from validate.parallel import tick, ticks
 from validate.validation import validate_controller
 
 __all__ = ["ControllerUnderTest", "ControllerVerdict", "RunReport", "run_pipeline", "PAPER_SET",
@@ -288,7 +289,7 @@ def run_pipeline(parameter_set, progress=_stderr, fixed_orders=FIXED_ORDERS, wor
         heartbeat.track(name)
         say(f"[run] {name} ...")
 
-    # one BLAS thread (validate.parallel): every matrix of the run is small
+    # one BLAS thread (derive.lti.threads): every matrix of the run is small
     with heartbeat, single_blas_thread():
         return _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings, say, stage, heartbeat)
 
