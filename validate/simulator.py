@@ -91,6 +91,11 @@ FAST_MODE_LIMIT = 1e4
 UNROLL_SUBSTEPS = 8
 #: Largest RK4 step (s) of a ControllerStep loop by default (10 substeps of the paper's 10 ms).
 STEP_ENGINE_MAX_STEP = 1e-3
+#: A batch of at most this many RK4 steps (trajectories x samples x substeps) runs on CasADi's
+#: virtual machine even with ``jit``: about 2 us a step there, so at most about 0.05 s, against
+#: about 0.6 s to generate and compile its C code on a cold cache (measured on this project's
+#: 2-core machine; e.g. the single trajectory that opens each recoverable-tilt search).
+VM_MAX_STEPS = 25_000
 
 
 @dataclass(frozen=True)
@@ -490,7 +495,9 @@ class ClosedLoopSimulator:
         compile it with the system C compiler (``cc -O3``) into a cache
         directory and load it with ``casadi.external`` (about 10x faster than
         CasADi's virtual machine); falls back to the virtual machine, with a
-        note on stderr, when no compiler works.
+        note on stderr, when no compiler works.  Batches of at most
+        :data:`VM_MAX_STEPS` RK4 steps run on the virtual machine anyway (cheaper
+        than compiling them; the two agree to rounding, about 1e-12 rad).
 
     Notes
     -----
@@ -735,7 +742,7 @@ class ClosedLoopSimulator:
         if fn is None:
             traj = self._trajectory_function(n_rec, record_every)
             fn = traj.map(n_batch, parallel) if n_batch > 1 else traj
-            if self.jit:
+            if self.jit and n_batch * n_rec * record_every * self.substeps > VM_MAX_STEPS:
                 fn = _compile(fn)
             self._cache[key] = fn
         return fn
