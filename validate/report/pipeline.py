@@ -369,8 +369,9 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
                         lambda: (ticks() - start, n_assess * per_job), unit="controller-case checks")
         # longest jobs first, so that none of them starts last: the sampled loop's front (it needs
         # only the controllers known now), the physical limit of each case once (not once per
-        # worker process), the searches (highest order first); then the assessments, the RH-inf
-        # designs first (their fast modes make the recoverable-tilt simulations the longest)
+        # worker process), the searches (highest order first), the RH-inf assessments (their fast
+        # modes make the recoverable-tilt simulations long); each search's own jobs when it is
+        # done; the many short assessments (printed and reduced controllers) last
         from validate.report.front import front_markers, front_section
         front_job = pool.submit(front_section, parameter_set,
                                 tuple((k.key, k.ss) for k in controllers if k.origin in ("paper", "reduced")))
@@ -381,11 +382,13 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
         fixed_jobs = {n: pool.submit(fixed_structure_search, parameter_set, order=n, weights=weights, seed=0)
                       for n in sorted(fixed_orders, reverse=True)}
         phys_limits = {name: job.result() for name, job in limit_jobs}
-        first = {"synthesis": 0, "paper": 1}
-        submitted = {k.key: pool.submit(assess, k, parameter_set, weights, tick, limits=phys_limits,
-                                        recovery="none" if (k.origin == "reduced" and not paper) else recovery)
-                     for k in sorted(controllers, key=lambda k: first.get(k.origin, 2))}
-        jobs = [(k, submitted[k.key]) for k in controllers]
+
+        def submit_assess(ks):
+            return {k.key: pool.submit(assess, k, parameter_set, weights, tick, limits=phys_limits,
+                                       recovery="none" if (k.origin == "reduced" and not paper) else recovery)
+                    for k in ks}
+
+        submitted = submit_assess(k for k in controllers if k.origin == "synthesis")
         ncfmr_job = (pool.submit(deployment_study, "paper:ncfmr2", prewarp=150.0, params=parameter_set)
                      if paper else None)
         fixed_done, fixed_assess = {}, {}
@@ -398,12 +401,13 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
         fixed = tuple(fixed_done[n] for n in fixed_orders)
         say("[run]   fixed-structure search done")
         fixed_controllers = [fixed_assess[n][0] for n in fixed_orders]
-        jobs += [fixed_assess[n] for n in fixed_orders]
-        # where the fixed-structure designs sit on the front: a job, not after the pool
-        markers_job = pool.submit(front_markers, parameter_set, tuple((k.key, k.ss) for k in fixed_controllers))
         fixed2_job = next((pool.submit(deployment_study, _named(k.ss, "fixed_2"), prewarp=None,
                                        params=parameter_set)
                            for k in fixed_controllers if k.key == "fixed:2"), None) if paper else None
+        # where the fixed-structure designs sit on the front: a job, not after the pool
+        markers_job = pool.submit(front_markers, parameter_set, tuple((k.key, k.ss) for k in fixed_controllers))
+        submitted.update(submit_assess(k for k in controllers if k.key not in submitted))
+        jobs = [(k, submitted[k.key]) for k in controllers] + [fixed_assess[n] for n in fixed_orders]
         verdicts = []
         for k, job in jobs:
             verdicts.append(job.result())
