@@ -406,6 +406,9 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
                            for k in fixed_controllers if k.key == "fixed:2"), None) if paper else None
         # where the fixed-structure designs sit on the front: a job, not after the pool
         markers_job = pool.submit(front_markers, parameter_set, tuple((k.key, k.ss) for k in fixed_controllers))
+        front = front_job.result()
+        recovery_jobs = _front_recovery(pool, front, parameter_set, phys_limits,
+                                        {name: job.result() for name, job in delayed_jobs} or phys_limits)
         submitted.update(submit_assess(k for k in controllers if k.key not in submitted))
         jobs = [(k, submitted[k.key]) for k in controllers] + [fixed_assess[n] for n in fixed_orders]
         verdicts = []
@@ -415,9 +418,7 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
         deployment = ([("fixed:2", fixed2_job.result())] if fixed2_job is not None else [])
         if ncfmr_job is not None:
             deployment.append(("paper:ncfmr2", ncfmr_job.result()))
-        front = front_job.result()
-        front_recovery = _front_recovery(pool, front, parameter_set, phys_limits,
-                                         {name: job.result() for name, job in delayed_jobs} or phys_limits)
+        front_recovery = tuple(job.result() for job in recovery_jobs)
         fixed_markers = markers_job.result()
     from dataclasses import replace as _replace
     front = _replace(front, others=front.others + fixed_markers)
@@ -433,9 +434,9 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
 
 
 def _front_recovery(pool, section, parameter_set, limits, delayed_limits):
-    """Recoverable tilt of the front's point for the requirements in the sampled, delayed loop, one job
-    per load case (:func:`validate.deploy.sampled_recovery.sampled_recovery_case`); () when no point meets
-    the requirements (the recommendation is then a continuous design)."""
+    """Recoverable tilt of the front's point for the requirements in the sampled, delayed loop: the jobs,
+    one per load case (:func:`validate.deploy.sampled_recovery.sampled_recovery_case`), submitted; ()
+    when no point meets the requirements (the recommendation is then a continuous design)."""
     from validate.deploy.sampled_recovery import sampled_recovery_case
     from validate.report.front import recommend_from_front
     rec = recommend_from_front(section.front, section.requirements)
@@ -444,4 +445,4 @@ def _front_recovery(pool, section, parameter_set, limits, delayed_limits):
     Kd, delay = rec.point.design.discrete, section.requirements.delay
     jobs = [pool.submit(sampled_recovery_case, Kd, delay, c.name, c.parameters, limit=limits[c.name],
                         delayed_limit=delayed_limits[c.name]) for c in parameter_set.cases]
-    return tuple(job.result() for job in jobs)
+    return jobs
