@@ -162,20 +162,54 @@ class LinearPlant:
 def tf_coefficients(sys):
     """Numerator and monic denominator of a low-order SISO state space.
 
-    Descending powers.  By the matrix determinant lemma,
-    C adj(sI − A) B = det(sI − A + BC) − det(sI − A), so both polynomials
-    come from eigenvalues of 3×3 matrices; meant for the plant, not for
-    high-order controllers.  Numerator coefficients below 1e-12 of the
-    largest are rounding residue and set to zero (e.g. the constant term,
-    since the plant has a zero at s = 0).
+    Descending powers.  The denominator is det(sI − A), from the eigenvalues
+    of A.  The numerator comes from the Markov parameters: with
+    det(sI − A) = s^n + a_1 s^(n−1) + … + a_n (a_0 = 1),
+
+        C adj(sI − A) B = Σ_{k=1..n} b_k s^(n−k),   b_k = Σ_{j<k} a_j C A^(k−1−j) B,
+
+    plus D det(sI − A).  A coefficient is zero when it is below the rounding
+    error bound of its own computation: a sum of products is exact to about
+    n u times the sum of the magnitudes of its terms (u the unit roundoff),
+    here Σ_j ((n + 1) u |a_j| + δa_j) |C| |A|^(k−1−j) |B| with δa_j the
+    first-order error of a_j from eigenvalue errors of size n u ||A||, times a
+    safety factor of 64.  The plant's structural zeros are exact this way whatever the
+    spread of its time scales (a flywheel inertia I_f of 1e-7 kg m^2 puts
+    the motor pole near −4e4 1/s): the s^2 coefficient C B is 0 exactly and
+    the constant term (the zero at s = 0) cancels to within its bound.  Meant
+    for the plant, not for high-order controllers (Markov parameters of high
+    powers of A lose accuracy).
+
+    References
+    ----------
+    T. Kailath, Linear Systems, Prentice-Hall, 1980, sec. 2.2 (Markov parameters).
+    N. J. Higham, Accuracy and Stability of Numerical Algorithms, 2nd ed., SIAM, 2002, sec. 3.1.
     """
     A, B, C, D = (np.asarray(m, float) for m in (sys.A, sys.B, sys.C, sys.D))
     if B.shape[1] != 1 or C.shape[0] != 1:
         raise SystemTypeError(f"expected a SISO system but found {C.shape[0]} outputs, {B.shape[1]} inputs")
-    den = np.real(np.poly(np.linalg.eigvals(A)))
-    num = np.real(np.poly(np.linalg.eigvals(A - B @ C))) - den + D[0, 0] * den
-    scale = max(np.max(np.abs(num)), 1e-300)
-    num = np.where(np.abs(num) < 1e-12 * scale, 0.0, num)
+    n = A.shape[0]
+    lam = np.linalg.eigvals(A)
+    den = np.real(np.poly(lam))
+    # first-order error of a_j: eigenvalue errors u ||A|| times e_(j-1)(|lambda|)
+    abs_poly = np.real(np.poly(-np.abs(lam)))          # e_j(|lambda|), j = 0..n
+    u = np.finfo(float).eps / 2
+    norm_a = float(np.linalg.norm(A, 2)) if n else 0.0
+    dden = np.concatenate([[0.0], n * u * norm_a * abs_poly[:-1]])
+    markov, bound = [], []
+    v, w = B[:, 0].copy(), np.abs(B[:, 0])
+    for _ in range(n):
+        markov.append(float(C[0] @ v))
+        bound.append(float(np.abs(C[0]) @ w))
+        v, w = A @ v, np.abs(A) @ w
+    num = np.zeros(n + 1)
+    tol = np.zeros(n + 1)
+    for k in range(1, n + 1):
+        num[k] = sum(den[j] * markov[k - 1 - j] for j in range(k))
+        tol[k] = 64 * sum(((n + 1) * u * abs(den[j]) + dden[j]) * bound[k - 1 - j] for j in range(k))
+    num = num + D[0, 0] * den
+    tol = tol + 64 * abs(D[0, 0]) * ((n + 1) * u * np.abs(den) + dden)
+    num = np.where(np.abs(num) <= tol, 0.0, num)
     nz = np.flatnonzero(num)
     num = num[nz[0]:] if nz.size else np.array([0.0])
     return num, den

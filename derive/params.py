@@ -326,9 +326,16 @@ def conditioning_problems(values, where="parameters"):
     for label, formula, names, value in _entries(v, D, E, F):
         if not math.isfinite(value) or abs(value) > ENTRY_MAX:
             val = "overflows the float range" if not math.isfinite(value) else f"= {value:.3g}"
+            need = ""
+            if "I_f" in names and math.isfinite(value):
+                # value = c E/I_f = c (D + I_f)/I_f with c = value I_f/E: within ENTRY_MAX for I_f >= c D/(ENTRY_MAX - c)
+                c = value / E * v["I_f"]
+                if c < ENTRY_MAX:
+                    need = (f"; with the other parameters as given, a flywheel inertia I_f >= "
+                            f"{c * D / (ENTRY_MAX - c):.3g} kg m^2 brings it within {ENTRY_MAX:g}")
             problems.append(
                 f"{where}: linear model entry {label} = {formula} {val}, beyond {ENTRY_MAX:g} "
-                f"(SI units; the numerics of the plant are unreliable there): {shown(names)}")
+                f"(SI units; the numerics of the plant are unreliable there): {shown(names)}{need}")
     return problems
 
 

@@ -224,6 +224,20 @@ def fit_uncertainty_weight(spread, omega=FREQUENCY_GRID, margin=1.1, unmodelled_
     return W_T
 
 
+def _effort_weight(knobs, u_max):
+    """W_KS of :func:`make_weights`: tilt_scale/U_max with a noise roll-off and a drift gain."""
+    tilt = _positive("tilt_scale", knobs.tilt_scale)
+    wn = _positive("noise_rolloff_frequency", knobs.noise_rolloff_frequency)
+    gn = _positive("noise_rolloff_gain", knobs.noise_rolloff_gain)
+    wd = _positive("drift_frequency", knobs.drift_frequency)
+    gd = _positive("drift_gain", knobs.drift_gain)
+    if not wd < wn:
+        raise InputError(f"weight knobs: expected drift_frequency < noise_rolloff_frequency but found "
+                         f"{wd:g} >= {wn:g}")
+    # (s + gd wd)/(s + wd): gain gd at DC, 1 above wd
+    return ct.ss(_lead_lag(tilt / u_max, wn, wn * gn) * _lead_lag(gd, gd * wd, wd))
+
+
 def make_weights(plants, knobs=None, u_max=15.0, omega=FREQUENCY_GRID):
     """weights = make_weights([G0, G1, ...], knobs, u_max)
 
@@ -256,13 +270,7 @@ def make_weights(plants, knobs=None, u_max=15.0, omega=FREQUENCY_GRID):
     gu = _positive("unmodelled_gain", knobs.unmodelled_gain)
 
     W_S = ct.ss(_lead_lag(1.0 / Ms, w_lo, A * w_lo) * _lead_lag(1.0, A * w_hi, w_hi))
-    wd = _positive("drift_frequency", knobs.drift_frequency)
-    gd = _positive("drift_gain", knobs.drift_gain)
-    if not wd < wn:
-        raise InputError(f"weight knobs: expected drift_frequency < noise_rolloff_frequency but found "
-                         f"{wd:g} >= {wn:g}")
-    # (s + gd wd)/(s + wd): gain gd at DC, 1 above wd
-    W_KS = ct.ss(_lead_lag(tilt / u_max, wn, wn * gn) * _lead_lag(gd, gd * wd, wd))
+    W_KS = _effort_weight(knobs, u_max)
     spread = multiplicative_spread(plants, omega)
     W_T = fit_uncertainty_weight(spread, omega, margin, wu, gu)
     weights = MixedSensitivityWeights(W_S=W_S, W_KS=W_KS, W_T=W_T, knobs=knobs, u_max=u_max,
@@ -283,7 +291,52 @@ def default_weights(parameter_set, knobs=None):
                               f"{type(parameter_set).__name__}")
     plants = [linear_plant(c.parameters, c.name).ss for c in cases]
     u_max = float(cases[0].parameters.U_max)
-    return make_weights(plants, knobs, u_max=u_max)
+    try:
+        return make_weights(plants, knobs, u_max=u_max)
+    except AssumptionError as exc:
+        hint = _flywheel_inertia_hint(cases[0].parameters, knobs, str(exc))
+        if not hint:
+            raise
+        raise AssumptionError(f"{exc}; {hint}") from None
+
+
+def _effort_ratio(params, W_KS):
+    """max over the unstable poles p of |W_KS(p)| / |G_s(p)| for the plant of ``params``."""
+    lim = performance_limits(linear_plant(params).ss)
+    return max((abs(complex(W_KS(p))) / abs(gs) for p, gs in zip(lim.unstable_poles, lim.stable_version_at_poles)),
+               default=0.0)
+
+
+def _flywheel_inertia_hint(nominal, knobs, message):
+    """The flywheel inertia I_f that would bring the effort bound below 1 ("" when none does, or not the cause).
+
+    As I_f -> 0 the flywheel stores no momentum: its motor pole k T_m T_e E/(I_f R (E - I_f))
+    moves out, |G_s(p)| at the unstable pole falls like I_f and the minimal effort
+    ||KS||inf >= 1/|G_s(p)| grows without bound.  Found by bisection in log I_f, with the
+    weights of the file's vehicle and its other parameters unchanged.
+    """
+    if "W_KS(" not in message:
+        return ""
+    knobs = knobs or WeightKnobs()
+    W_KS = _effort_weight(knobs, knobs.u_max if knobs.u_max is not None else float(nominal.U_max))
+    # up to a flywheel 1000 times the rest of the vehicle's inertia E - I_f about the wheel axis
+    lo, hi = math.log10(nominal.I_f), math.log10(nominal.E - nominal.I_f) + 3
+    if hi <= lo:
+        return ""
+    try:
+        if _effort_ratio(nominal.replace(I_f=10 ** hi), W_KS) >= 1.0:
+            return ""
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            if _effort_ratio(nominal.replace(I_f=10 ** mid), W_KS) >= 1.0:
+                lo = mid
+            else:
+                hi = mid
+    except (ValueError, ArithmeticError):
+        return ""
+    return (f"or, with the other parameters as given, a flywheel inertia I_f >= {10 ** hi:.3g} kg m^2 (parameter "
+            f"I_f = {nominal.I_f:.3g} kg m^2: a small flywheel stores little momentum, its motor pole "
+            f"k T_m T_e E/(I_f R (E - I_f)) moves out and |G_s(p)| falls)")
 
 
 def gamma_lower_bounds(G, weights):
