@@ -33,10 +33,14 @@ tail:
    (marginal case) stay at their value, and are included.
 
 The search: the recovered set is assumed to be an interval [0, a); a is
-bracketed by multisection: each round simulates a batch of 16 tilts in the
-current bracket (one batched simulator call), keeps the last recovered tilt
-below the first failure, and stops when the bracket is below 0.01 deg.
-Reported is the lower (recovered) end, a lower bound within 0.01 deg.
+bracketed by multisection: each round splits the current bracket by 16
+tilts, keeps the last recovered tilt below the first failure, and stops when
+the bracket is below 0.01 deg.  The first round simulates all 16 tilts of
+[0, 20 deg] (one batched simulator call: the assumption is tested at 16
+tilts); the later rounds find the same first failure among their 16 tilts by
+bisection over them (5 simulations instead of 16; the same bracket whenever
+the recovered set is an interval).  Reported is the lower (recovered) end, a
+lower bound within 0.01 deg.
 
 Physical limit
 --------------
@@ -90,7 +94,7 @@ from .simulator import ALPHA_BAND_DEG, ClosedLoopSimulator, SuccessRule, residua
 __all__ = ["RecoverableTilt", "PhysicalLimit", "recoverable_tilt", "physical_limit", "delayed_physical_limit",
            "RecoveryCase",
            "recovery_cases", "ALPHA_BAND_DEG", "TILT_TOLERANCE_DEG", "LinearGate", "linear_gate", "recovered",
-           "tail_steps"]
+           "tail_steps", "tail_rows"]
 
 #: The OCP keeps |alpha| <= 60 deg (a trajectory beyond that has fallen).
 ALPHA_BOUND = math.pi / 3
@@ -212,11 +216,32 @@ def _tail_step(acl, t_tail, Ts):
     return sla.expm(np.asarray(acl) * (np.asarray(t_tail, float)[..., None, None] / N_TAIL))
 
 
-def _recovered(res, phi, cu, du, umax, t_e, nk, settle_window, n_tail=N_TAIL):
+def tail_rows(phi, cu, du, nk, n_tail=N_TAIL):
+    """(n_tail + 1, 3, nz): the rows giving alpha, U and delta_dot after k tail steps ``phi`` of one loop.
+
+    Row k is R phi^k with R = [e_alpha; U's output map; e_delta_dot]: the tail of rule 3 for any
+    number of final states is then one product (:func:`_recovered` with ``rows``).
+    """
+    nz = phi.shape[-1]
+    nd = nz - 3 - nk
+    R = np.zeros((3, nz))
+    R[0, 0], R[2, 2] = 1.0, 1.0
+    R[1, 0] = -float(du)
+    if nk:
+        R[1, 3 + nd:] = np.ravel(cu)
+    out = np.empty((n_tail + 1, 3, nz))
+    out[0] = R
+    for k in range(n_tail):
+        out[k + 1] = out[k] @ phi
+    return out
+
+
+def _recovered(res, phi, cu, du, umax, t_e, nk, settle_window, n_tail=N_TAIL, rows=None):
     """Apply rules 2-3 of the module docstring to a batch SimulationResult; bool array.
 
     ``phi`` is one tail step for the whole batch, or one per trajectory
-    (n_batch, nz, nz); ``umax`` and ``t_e`` scalars or per trajectory.
+    (n_batch, nz, nz); ``umax`` and ``t_e`` scalars or per trajectory.  ``rows``
+    (:func:`tail_rows` of the one ``phi``) evaluates the whole tail in one product.
 
     Rule 2 is the success rule :class:`validate.simulator.SuccessRule` (:data:`RECOVERED`
     with this ``settle_window``); rule 3 the linear tail.
@@ -231,6 +256,10 @@ def _recovered(res, phi, cu, du, umax, t_e, nk, settle_window, n_tail=N_TAIL):
                    res.controller_state.T if nk else np.zeros((0, nb))])
     z = np.where(np.isfinite(z), z, 0.0)
     w_max = umax / t_e
+    if rows is not None and not per_trajectory:
+        y = rows @ z                                    # (n_tail + 1, 3, n_batch)
+        return ok & np.all((np.abs(y[:, 0]) < band) & (np.abs(y[:, 1]) < umax) & (np.abs(y[:, 2]) <= w_max),
+                           axis=0)
     for _ in range(n_tail + 1):
         u = np.ravel((cu @ z[3 + nd:] if nk else 0.0) - du * z[0])
         ok &= (np.abs(z[0]) < band) & (np.abs(u) < umax) & (np.abs(z[2]) <= w_max)
@@ -391,27 +420,44 @@ def recoverable_tilt(controller, params=None, sampled=False, Ts=0.01, t_sim=30.0
     sim = simulator or ClosedLoopSimulator(controller, sampled=sampled, Ts=Ts, compute_delay=compute_delay)
     record_every = max(1, int(round(0.05 / sim.Ts)))
     phi = g.tail_step(sim.Ts)
+    rows = tail_rows(phi, g.C, g.D, g.nk)
 
     def run(tilts_deg):
         x0 = np.zeros((len(tilts_deg), 3))
         x0[:, 0] = np.asarray(tilts_deg) * DEG
         res = sim.simulate(x0, t_sim, params=params, record_every=record_every)
-        return _recovered(res, phi, g.C, g.D, params.U_max, params.T_e, g.nk, settle_window)
+        return _recovered(res, phi, g.C, g.D, params.U_max, params.T_e, g.nk, settle_window, rows=rows)
 
     lo, hi = 0.0, float(upper_deg)
     count = 0
     if run([hi])[0]:
         return RecoverableTilt(hi, math.inf, gate, float(t_sim), t_tail, 1, bool(sampled))
     count += 1
+    first = True
     while hi - lo > tol_deg:
         grid = np.linspace(lo, hi, batch + 2)[1:-1]
-        ok = run(grid)
-        count += len(grid)
-        fails = np.flatnonzero(~ok)
-        if fails.size == 0:
+        if first:
+            # the first round simulates every tilt of [0, upper_deg]'s grid (the interval assumption
+            # is tested there); k = its first failure
+            ok = run(grid)
+            count += len(grid)
+            fails = np.flatnonzero(~ok)
+            k = int(fails[0]) if fails.size else len(grid)
+            first = False
+        else:
+            # inside the bracket: the same first failure k, found by bisection over the grid's indices
+            a, b = -1, len(grid)        # grid[a] recovered (or lo), grid[b] failed (or hi)
+            while b - a > 1:
+                m = (a + b) // 2
+                count += 1
+                if run(grid[m:m + 1])[0]:
+                    a = m
+                else:
+                    b = m
+            k = b
+        if k == len(grid):
             lo = float(grid[-1])
         else:
-            k = int(fails[0])
             hi = float(grid[k])
             lo = float(grid[k - 1]) if k > 0 else lo
     return RecoverableTilt(lo, hi, gate, float(t_sim), t_tail, count, bool(sampled))

@@ -209,7 +209,7 @@ def fixed_structure_search(parameter_set, order=2, structure="tf", weights=None,
                            approach="convex+local", seed=0, load_box="stability", n_box=3,
                            n_seeds=2, grid=None, rounds=2, max_iter=40, seed_controller=None,
                            box_grid=(11, 12), reduced_seeds=True, max_extra_rounds=4, refine_tol=1e-3,
-                           verbose=False):
+                           verbose=False, design_cases=None):
     """res = fixed_structure_search(parameter_set, order=2, structure="tf", weights=None, approach="convex+local", seed=0)
 
     Search a fixed-structure controller minimising the worst-case weighted
@@ -247,6 +247,11 @@ def fixed_structure_search(parameter_set, order=2, structure="tf", weights=None,
     reduced_seeds : bool
         Also start from the nominal full-order optimum reduced to ``order``
         (:func:`synth.fixed.seeds.reduced_optimum_seeds`).
+    design_cases : sequence of str, optional
+        Names of the load cases the search designs on (the nominal case always);
+        all by default.  The result is certified on every case of
+        ``parameter_set`` either way, and its worst case is over all of them
+        (:func:`synth.cases.fixed_search_all_cases` chooses the subset).
 
     Returns
     -------
@@ -265,7 +270,14 @@ def fixed_structure_search(parameter_set, order=2, structure="tf", weights=None,
     if approach not in APPROACHES:
         raise InputError(f"approach: expected one of {APPROACHES} but found {approach!r}")
     weights = _resolve_weights(parameter_set, weights)
-    plants = design_plant_set(parameter_set, load_box=load_box, n_box=n_box)
+    plants = every_plant = design_plant_set(parameter_set, load_box=load_box, n_box=n_box)
+    if design_cases is not None:
+        names = {c.name for c in parameter_set.cases}
+        unknown = sorted(set(design_cases) - names)
+        if unknown:
+            raise InputError(f"design_cases: expected names of load cases but found {unknown}")
+        keep = set(design_cases) | {parameter_set.cases[0].name}
+        plants = type(plants)(tuple(p for p in plants.plants if p.role != "objective" or p.name in keep))
     w0 = _w0(parameter_set)
     w = np.logspace(-4, 6, 150) if grid is None else np.asarray(grid, float)
 
@@ -331,11 +343,11 @@ def fixed_structure_search(parameter_set, order=2, structure="tf", weights=None,
                               f"result from {len(seeds)} seeds")
     th, grid_val, history, _, grid_k = best
     K = controller_ss(th, struct, w0)
-    certs, (box_ok, box_worst) = certify_fixed(K, parameter_set, weights, plants, box_grid)
+    certs, (box_ok, box_worst) = certify_fixed(K, parameter_set, weights, every_plant, box_grid)
     obj = [c for c in certs if c.role == "objective"]
     worst = max(obj, key=lambda c: c.gamma)
     poles, n_rhp, n_int = controller_poles_report(K)
-    nominal = plants.plants[0]
+    nominal = every_plant.plants[0]
     certified = bool(all(c.stable for c in certs) and box_ok and np.isfinite(worst.gamma))
     return FixedStructureResult(
         controller=K, order=struct.order, structure=struct.name, approach=approach,

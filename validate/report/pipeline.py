@@ -10,7 +10,9 @@ Controllers assessed
 For every vehicle:
 
 * the RH∞ designs on the nominal plant of the file (Youla/Nevanlinna–Pick, LMI, Riccati);
-* the fixed-structure designs of orders 1–3 for all load cases and the load box at once.
+* the fixed-structure designs of orders 1–3 for all load cases and the load box at once (for a
+  file of more than :data:`synth.cases.DESIGN_CASES` cases: designed on representative and binding
+  cases, certified on every one, :func:`synth.cases.fixed_search_all_cases`).
 
 For a vehicle of the user's own (no preset): the highest-order RH∞ design
 that stabilises the nominal plant (:func:`high_order_design`) reduced by all
@@ -53,7 +55,8 @@ from reduce import reduce as reduce_controller
 from reduce.paper_tables import compare_with_paper as compare_tables
 from synth.analysis import controller_poles_report, parity_interlacing, performance_limits
 from synth.api import synthesize
-from synth.fixed import fixed_structure_search, plant_optima
+from synth.cases import fixed_search_all_cases
+from synth.fixed import plant_optima
 from synth.weights import default_weights, weighted_objective
 
 from validate.closed_loop import analyze_closed_loop
@@ -379,7 +382,8 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
         req = parameter_set.requirements
         delayed_jobs = [(c.name, pool.submit(delayed_physical_limit, c.parameters, req.ts, req.delay))
                         for c in parameter_set.cases] if req.delay else []
-        fixed_jobs = {n: pool.submit(fixed_structure_search, parameter_set, order=n, weights=weights, seed=0)
+        # (designed on at most DESIGN_CASES representative cases plus the binding ones, certified on all)
+        fixed_jobs = {n: pool.submit(fixed_search_all_cases, parameter_set, order=n, weights=weights, seed=0)
                       for n in sorted(fixed_orders, reverse=True)}
         phys_limits = {name: job.result() for name, job in limit_jobs}
 
