@@ -245,8 +245,9 @@ class _DiscretePlant:
 class SampledContext:
     """Everything that does not depend on the controller, computed once per (vehicle, spec, order).
 
-    ``design`` plants: the load cases (nominal first) and an ``n_box`` x ``n_box``
-    grid of the load box; ``dense``: a ``certify_grid`` grid of the box for
+    ``design`` plants: the load cases (nominal first; for a file of more than
+    :data:`synth.cases.DESIGN_CASES` cases the representative ones, and any case
+    found binding later) and an ``n_box`` x ``n_box`` grid of the load box; ``dense``: a ``certify_grid`` grid of the box for
     certification.  Holds their discrete matrices and unit-circle responses.
     """
 
@@ -264,7 +265,11 @@ class SampledContext:
         self.cases = tuple(cases)
         self.named = {p.name: p for p in cases}
         self.box = load_box_of(parameter_set)
-        self.design = list(cases) + [self._box_plant(m, h) for m, h in self.box.grid(n_box, n_box)]
+        # many cases: design on representative ones (synth.cases), certify on every one
+        from synth.cases import representative_cases
+        keep = set(representative_cases(parameter_set))
+        self.design = [p for p in cases if p.name in keep] + [self._box_plant(m, h)
+                                                             for m, h in self.box.grid(n_box, n_box)]
         self.dense = tuple(self._box_plant(m, h) for m, h in self.box.grid(*certify_grid))
         self.certify_grid = tuple(certify_grid)
         top = spec.nyquist
@@ -898,6 +903,8 @@ def _sampled_design(ctx, ks_max, theta0, n_seeds, rounds, max_added, verbose):
             worst = _plant_by_name(ctx, wc.S_plant)
             if worst.point and worst.name not in {p.name for p in ctx.design}:
                 ctx.add_design_point(*worst.point)
+            elif worst.role == "case" and worst.name not in {p.name for p in ctx.design}:
+                ctx.design.append(worst)     # a binding load case outside the representative ones
         new, v, w = descend(th, w, budget, 2)
         if not math.isfinite(v):
             break
