@@ -598,10 +598,13 @@ def physical_limit(params=None, horizon=3.0, intervals=60, substeps=4, lo_deg=0.
         (rad, rad/s) is below this (converted to rad).
     estimate : bool
         First solve the direct problem "maximise alpha_0 subject to reaching
-        upright" and, when feasibility solves confirm recoverable /
-        unrecoverable tilts 0.02 deg either side of it, start the bisection
-        from that bracket (fewer solves; the verdict still rests on the
-        feasibility solves alone).
+        upright" and, when feasibility solves confirm that its maximiser is
+        recoverable and ``tol_deg`` more is not, take that bracket (no
+        bisection, and ``hi_deg`` needs no check of its own; the verdict
+        still rests on the feasibility solves alone); otherwise bisect from
+        the bracket that is confirmed.  With a ``lead`` the estimate is only
+        approximate (its drift runs backwards): the bracket is then
+        ``2 tol_deg`` either side of it, and the bisection continues there.
     lead : float
         U = 0 over the first ``lead`` s, before the N intervals (the limit
         with a computation delay: :func:`delayed_physical_limit`).
@@ -622,10 +625,6 @@ def physical_limit(params=None, horizon=3.0, intervals=60, substeps=4, lo_deg=0.
     lead = float(lead)
     ftol = feasibility_tol_deg * DEG
     solves = 0
-    err_hi, _, _ = _solve_ocp(hi_deg * DEG, params, horizon, intervals, substeps, lead=lead)
-    solves += 1
-    if err_hi < ftol:
-        raise InputError(f"hi_deg: expected a tilt that cannot be recovered but {hi_deg} deg can; raise hi_deg")
     lo, hi = float(lo_deg), float(hi_deg)
     best_U, best_err, warm = (), 0.0, None
     if lo > 0:
@@ -634,21 +633,28 @@ def physical_limit(params=None, horizon=3.0, intervals=60, substeps=4, lo_deg=0.
         if err >= ftol:
             raise InputError(f"lo_deg: expected a recoverable tilt but {lo_deg} deg is not")
         best_U, best_err, warm = Useq, err, w
+    hi_checked = False
     if estimate:
-        # narrow the bracket around the direct maximiser (each end verified by a feasibility solve)
+        # the bracket [est, est + tol] at the direct maximiser (lead 0), each end verified by a
+        # feasibility solve: then no bisection is needed (nor the check of hi_deg, which lies above)
         _, w_lo, _ = _solve_ocp(max(lo, 0.5) * DEG, params, horizon, intervals, substeps, lead=lead)
         est = _estimate_limit(params, horizon, intervals, substeps, w_lo, lead)
         solves += 2
         if est is not None and lo + 4 * tol_deg < est < hi - 4 * tol_deg:
-            a_lo, a_hi = est - 2 * tol_deg, est + 2 * tol_deg
+            a_lo, a_hi = (est, est + tol_deg) if lead == 0 else (est - 2 * tol_deg, est + 2 * tol_deg)
             err_a, w_a, U_a = _solve_ocp(a_lo * DEG, params, horizon, intervals, substeps, lead=lead)
             err_b, _, _ = _solve_ocp(a_hi * DEG, params, horizon, intervals, substeps, w_a, lead=lead)
             solves += 2
             if err_a < ftol:
                 lo, best_U, best_err, warm = a_lo, U_a, err_a, w_a
                 if err_b >= ftol:
-                    hi = a_hi
-    while hi - lo > tol_deg:
+                    hi, hi_checked = a_hi, True
+    if not hi_checked:
+        err_hi, _, _ = _solve_ocp(hi_deg * DEG, params, horizon, intervals, substeps, lead=lead)
+        solves += 1
+        if err_hi < ftol:
+            raise InputError(f"hi_deg: expected a tilt that cannot be recovered but {hi_deg} deg can; raise hi_deg")
+    while hi - lo > tol_deg + 1e-12:     # (the estimate's bracket is tol_deg wide up to rounding)
         mid = 0.5 * (lo + hi)
         err, w, Useq = _solve_ocp(mid * DEG, params, horizon, intervals, substeps, warm, lead=lead)
         if err >= ftol and warm is not None:  # retry cold: a warm start may sit in a poor local minimum
