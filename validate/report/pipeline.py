@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from dataclasses import replace as _replace
 
 from derive.casadi_model import disturbed_dynamics_function
 from derive.controllers import paper_controller
@@ -80,6 +81,12 @@ PAPER_SET = ("R15", "balancmr4", "bstmr4", "balancmr5", "bstmr5", "zhou2", "ncfm
 REDUCTION_SET = (("balancmr", 4), ("bstmr", 4), ("balancmr", 5), ("bstmr", 5), ("zhou", 2),
                  ("ncfmr", 2), ("zilouchian", 2))
 FIXED_ORDERS = (1, 2, 3)
+#: Load cases per job of the plant optima (each case's full-order H-inf optimum).
+OPTIMA_CHUNK = 25
+
+
+def _chunks(seq, size):
+    return [tuple(seq[i:i + size]) for i in range(0, len(seq), size)]
 
 
 @dataclass(frozen=True)
@@ -345,7 +352,6 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
             reductions.append((key, rec))
             reduced.append(ControllerUnderTest(f"reduced:{key}", "reduced", ss.nstates, ss,
                                                f"{method} of {high} to order {order}"))
-    optima = plant_optima(parameter_set, weights)
 
     controllers = []
     if paper:
@@ -385,6 +391,9 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
         # (designed on at most DESIGN_CASES representative cases plus the binding ones, certified on all)
         fixed_jobs = {n: pool.submit(fixed_search_all_cases, parameter_set, order=n, weights=weights, seed=0)
                       for n in sorted(fixed_orders, reverse=True)}
+        # each case's own full-order optimum, in chunks of cases (one job each)
+        optima_jobs = [pool.submit(plant_optima, _replace(parameter_set, cases=chunk), weights)
+                       for chunk in _chunks(parameter_set.cases, OPTIMA_CHUNK)]
         phys_limits = {name: job.result() for name, job in limit_jobs}
 
         def submit_assess(ks):
@@ -424,7 +433,7 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
             deployment.append(("paper:ncfmr2", ncfmr_job.result()))
         front_recovery = tuple(job.result() for job in recovery_jobs)
         fixed_markers = markers_job.result()
-    from dataclasses import replace as _replace
+        optima = tuple(o for job in optima_jobs for o in job.result())
     front = _replace(front, others=front.others + fixed_markers)
     limits_deg = tuple((c.name, phys_limits[c.name].limit_deg) for c in parameter_set.cases)
     zhou2_sampled = (sampled_closed_loop(discretize("paper:zhou2", 0.01, "tustin"), parameter_set)
