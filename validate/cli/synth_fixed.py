@@ -1,13 +1,14 @@
 """``flywheel-bike synth --method fixed``: the fixed-structure search on the command line.
 
-Parses the method's options, runs :func:`synth.fixed.fixed_structure_search` and prints
+Parses the method's options, runs the search (:func:`synth.cases.fixed_search_all_cases`) and prints
 its table, or with ``--json`` only :func:`synth.report.fixed_synth_report`.  Plugged into
 ``flywheel-bike synth`` by :data:`validate.cli.synth_cmd.METHOD_PROVIDERS`.
 """
 
 from __future__ import annotations
 
-from synth.fixed import APPROACHES, fixed_structure_search
+from synth.cases import fixed_search_all_cases
+from synth.fixed import APPROACHES
 from synth.report import fixed_synth_report
 
 __all__ = ["add_fixed_arguments", "synth_fixed", "emit_design", "format_result", "register_synth_method"]
@@ -54,7 +55,8 @@ def synth_fixed(args):
     progress(f"fixed-structure search: {structure}, order {order} ...")
     case = getattr(args, "case", None) or "nominal"
     ps.case(case)                       # a bad --case fails before the search
-    res = fixed_structure_search(ps, order=order, structure=structure,
+    # (more than DESIGN_CASES load cases: designed on representative and binding ones, certified on all)
+    res = fixed_search_all_cases(ps, order=order, structure=structure,
                                  approach=getattr(args, "approach", "convex+local"),
                                  seed=getattr(args, "seed", 0))
     return emit_design(args, fixed_synth_report(res, ps, case), res.controller, lambda: format_result(res))
