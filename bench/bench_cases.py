@@ -5,14 +5,17 @@ with the paper's nominal vehicle (Table 1): the nominal vehicle alone (the
 peer in the same run) and the nominal vehicle plus N load cases drawn
 uniformly from the load box (load 0-10 kg on m_b, h_b 0.05-0.16 m,
 I_b = m_b h_b^2, seed 0).  Prints both wall times, the cost per added load
-case ((t_N - t_0)/N) and the ratio t_N/t_0, plus the progress lines' longest
-silence on stderr (the bar is a progress line at least every 10 s).
+case ((t_N - t_0)/N, wall and CPU time of the run's processes: the machine is
+shared, and CPU time depends less on the other load) and the ratio t_N/t_0,
+plus the progress lines' longest silence on stderr (the bar is a progress line
+at least every 10 s).
 
 Run: python3 bench/bench_cases.py [N]   (default N = 8; N = 200 takes long)
 """
 
 import os
 import re
+import resource
 import subprocess
 import sys
 import tempfile
@@ -38,7 +41,13 @@ def write_cases(path, n, seed=0):
         fh.write("\n".join(lines) + "\n")
 
 
+def _cpu_children():
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def _run(params, out):
+    c0 = _cpu_children()
     t0 = time.perf_counter()
     proc = subprocess.Popen([sys.executable, "-m", "validate.cli", "run", "--params", params, "--out", out],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -49,7 +58,7 @@ def _run(params, out):
             gap, last = max(gap, now - last), now
     if proc.wait() != 0:
         raise SystemExit(f"run failed on {params}")
-    return time.perf_counter() - t0, gap
+    return time.perf_counter() - t0, gap, _cpu_children() - c0
 
 
 def main():
@@ -58,11 +67,14 @@ def main():
         p0, pn = os.path.join(tmp, "nominal.toml"), os.path.join(tmp, f"cases{n}.toml")
         write_cases(p0, 0)
         write_cases(pn, n)
-        t0, g0 = _run(p0, os.path.join(tmp, "r0"))
-        tn, gn = _run(pn, os.path.join(tmp, "rn"))
-    print(f"run, nominal vehicle only (peer):  {t0:8.1f} s (longest silence on stderr {g0:.1f} s)")
-    print(f"run, nominal + {n} load cases:      {tn:8.1f} s (longest silence on stderr {gn:.1f} s)")
-    print(f"cost per added load case: {(tn - t0) / n:.2f} s; ratio t_{n}/t_0 = {tn / t0:.2f}")
+        t0, g0, c0 = _run(p0, os.path.join(tmp, "r0"))
+        tn, gn, cn = _run(pn, os.path.join(tmp, "rn"))
+    print(f"run, nominal vehicle only (peer):  {t0:8.1f} s wall, {c0:8.1f} s CPU "
+          f"(longest silence on stderr {g0:.1f} s)")
+    print(f"run, nominal + {n} load cases:      {tn:8.1f} s wall, {cn:8.1f} s CPU "
+          f"(longest silence on stderr {gn:.1f} s)")
+    print(f"cost per added load case: {(tn - t0) / n:.2f} s wall, {(cn - c0) / n:.2f} s CPU; "
+          f"ratio t_{n}/t_0 = {tn / t0:.2f}")
     print(f"machine load (uptime): {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f} "
           f"on {os.cpu_count()} cores")
 
