@@ -60,3 +60,28 @@ def test_inertia_at_the_named_bound_makes_the_weights_feasible():
         default_weights(_file(1e-6))
     need = float(str(info.value).split("I_f >= ")[1].split(" ")[0])
     default_weights(_file(need * 1.01))   # no error
+
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(-6, 6))
+def test_coefficients_reproduce_random_systems_of_any_scale(seed, log_scale):
+    import control as ct
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 5))
+    A = rng.standard_normal((n, n)) * 10 ** log_scale
+    B, C = rng.standard_normal((n, 1)), rng.standard_normal((1, n))
+    D = rng.standard_normal((1, 1)) if rng.random() < 0.3 else np.zeros((1, 1))
+    num, den = tf_coefficients(ct.ss(A, B, C, D))
+    assert den[0] == 1.0 and len(den) == n + 1 and len(num) <= n + 1
+    mp.mp.dps = 50
+    Am, Bm, Cm = (mp.matrix(m.tolist()) for m in (A, B, C))
+    for w in (0.37, 3.1, 29.0):
+        x = 1j * w * 10 ** log_scale
+        exact = complex((Cm * mp.inverse(mp.mpc(x) * mp.eye(n) - Am) * Bm)[0]) + D[0, 0]
+        got = np.polyval(num, x) / np.polyval(den, x)
+        # the bound of a well-conditioned random system: relative to |C| |(sI - A)^-1| |B| + |D|
+        scale = (np.abs(C) @ np.abs(np.linalg.inv(x * np.eye(n) - A)) @ np.abs(B)).item() + abs(D[0, 0])
+        assert abs(got - exact) <= 1e-7 * scale
