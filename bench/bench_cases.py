@@ -11,6 +11,24 @@ plus the progress lines' longest silence on stderr (the bar is a progress line
 at least every 10 s).
 
 Run: python3 bench/bench_cases.py [N]   (default N = 8; N = 200 takes long)
+
+Measured on this 2-core machine, shared with other sessions (load average
+about 6 during the runs; one BLAS thread, OPENBLAS_NUM_THREADS=1):
+
+* before (every fixed-structure search designed on every case, recoverable
+  tilt by 49 simulations and a step-by-step linear tail, 8 IPOPT solves per
+  physical limit): N = 4: t_0 = 86 s, t_4 = 241 s, 38.8 s wall per added
+  load case; a 200-case run did not finish in 49 min;
+* after (design on at most 8 representative cases plus the binding ones,
+  certified on every case, synth.cases; the tail in one product and 25
+  simulations per recoverable tilt; 4 solves per physical limit): N = 8:
+  t_0 = 44.5 s, t_8 = 200.6 s: 19.5 s wall, 10.3 s CPU per added load case
+  (at N = 8 the design still sees 8 of the 9 cases); N = 200: t_0 = 46.6 s,
+  t_200 = 1202 s wall (20 min) and 832 s CPU: 5.8 s wall, 4.0 s CPU per
+  added load case (load average 5-8 during the run; on two otherwise idle
+  cores the CPU time bounds it near 7 min).  The longest silence on stderr
+  was 25.8 s, after the pipeline (claims, recommendation, report and figures
+  of every case); that step now has its own progress lines.
 """
 
 import os

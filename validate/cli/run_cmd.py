@@ -17,7 +17,7 @@ import time
 
 from derive.errors import InputError
 from derive.formatting import text_table
-from derive.io import OWNER_MARKER, check_output_path, clean_stale_siblings, dumps_json, progress
+from derive.io import OWNER_MARKER, Heartbeat, check_output_path, clean_stale_siblings, dumps_json, progress
 from derive.params import load_parameters
 
 from validate.cli.options import add_command, add_json, add_params, add_scheduler
@@ -56,11 +56,15 @@ def _run(args):
         raise InputError("; ".join(floor))
     t0 = time.perf_counter()
     report = run_pipeline(ps, progress=progress, **({"scheduler": scheduler} if scheduler else {}))
-    claims = evaluate_claims(report)
-    rec = recommend(report)
-    progress("[run] writing report, figures, results.json and the recommended controller ...")
-    t1 = time.perf_counter()
-    out = write_run_outputs(report, claims, args.out, timings=report.timings, recommendation=rec)
+    # a progress line at least every 10 s here too (many load cases: the sampled checks of the
+    # recommendation and the figures of every case take a while)
+    with Heartbeat(progress, "claims and the recommendation") as beat:
+        claims = evaluate_claims(report)
+        rec = recommend(report)
+        progress("[run] writing report, figures, results.json and the recommended controller ...")
+        beat.track("writing report, figures, results.json and the recommended controller")
+        t1 = time.perf_counter()
+        out = write_run_outputs(report, claims, args.out, timings=report.timings, recommendation=rec)
     total = time.perf_counter() - t0
     progress(f"[run] done in {total:.1f} s (figures {time.perf_counter() - t1:.1f} s): {out}")
     rows, header = summary_rows(report), summary_header(report)
