@@ -23,12 +23,13 @@ about 6 during the runs; one BLAS thread, OPENBLAS_NUM_THREADS=1):
   certified on every case, synth.cases; the tail in one product and 25
   simulations per recoverable tilt; 4 solves per physical limit): N = 8:
   t_0 = 44.5 s, t_8 = 200.6 s: 19.5 s wall, 10.3 s CPU per added load case
-  (at N = 8 the design still sees 8 of the 9 cases); N = 200: t_0 = 46.6 s,
-  t_200 = 1202 s wall (20 min) and 832 s CPU: 5.8 s wall, 4.0 s CPU per
-  added load case (load average 5-8 during the run; on two otherwise idle
-  cores the CPU time bounds it near 7 min).  The longest silence on stderr
-  was 25.8 s, after the pipeline (claims, recommendation, report and figures
-  of every case); that step now has its own progress lines.
+  (at N = 8 the design still sees 8 of the 9 cases); N = 200, twice:
+  t_0 = 46.6 s, t_200 = 1202 s wall (20 min), 832 s CPU, 5.8 s wall and
+  4.0 s CPU per added load case, load average 5-8; longest silence 25.8 s,
+  after the pipeline (claims, recommendation, report and figures of every
+  case), which now has its own progress lines; then t_0 = 45.2 s,
+  t_200 = 757 s wall (12.6 min), 772 s CPU, 3.6 s wall and 3.7 s CPU per
+  added load case, load average 2-5, longest silence 10.0 s.
 """
 
 import os
