@@ -255,3 +255,18 @@ def test_report_names_its_systems_explicitly(report, claims):
     md = render_markdown(report, tuple(claims.values()), [])
     assert not re.search(r"sys\[\d+\]", md)
     assert "Controller fixed_2" in md          # the deployment study of the order-2 design, by name
+
+
+def test_report_md_carries_no_run_time_outside_the_timings_table(report, claims):
+    """Two runs give the same report.md apart from its timings table: the run's own durations (here the
+    front's, the one job whose time the record keeps) appear only there."""
+    from dataclasses import replace
+
+    from validate.report.writer import render_markdown
+
+    slower = replace(report, front=replace(report.front, front=replace(report.front.front,
+                                                                       elapsed=report.front.front.elapsed + 17.3)))
+    ledger = tuple(claims.values())
+    assert render_markdown(slower, ledger, (), None) == render_markdown(report, ledger, (), None)
+    timed = render_markdown(slower, ledger, (), (("derive", 0.5),))
+    assert timed.split("## Timings (this run)")[1].count(f"{report.front.front.elapsed + 17.3:.1f}") == 1

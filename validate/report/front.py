@@ -155,7 +155,7 @@ def front_table(section):
     f = section.front
     lb = f.lower_bounds
     L = [f"Front of order {f.order}, {f.spec.describe()} ({len(f.points)} points, monotone: {f.monotone}, "
-         f"each certified: {f.certified}; {f.elapsed:.1f} s).", "",
+         f"each certified: {f.certified}).", "",
          "| budget ||KS|| [V/rad] | ||KS||inf | worst ||S||inf | disk margin 1/||S|| | ||T||inf | worst plant |",
          "|---|---|---|---|---|---|"]
     for p in f.points:

@@ -467,7 +467,10 @@ def render_markdown(report, claims, figure_list, timings=None, recommendation=No
     for name, caption in figure_list:
         L += [f"![{caption}](figures/{name})", "", f"*{caption}*", ""]
     if timings:
-        L += ["## Timings (this run)", "", _table(("stage", "s"), [(n, f"{t:.1f}") for n, t in timings]), ""]
+        rows = [(n, f"{t:.1f}") for n, t in timings]
+        if report.front is not None and getattr(report.front.front, "elapsed", None) is not None:
+            rows.append(("of which the sampled loop's Pareto front (one job)", f"{report.front.front.elapsed:.1f}"))
+        L += ["## Timings (this run)", "", _table(("stage", "s"), rows), ""]
     return "\n".join(L) + "\n"
 
 
