@@ -243,7 +243,7 @@ def test_computation_delay_matches_the_sampled_linear_loop():
     np.testing.assert_allclose(c.alpha, d.alpha, rtol=0, atol=1e-7)
     with pytest.raises(InputError, match="delay_per_trajectory: expected the sampled controller"):
         ClosedLoopSimulator(K, sampled=False, delay_per_trajectory=True)
-    with pytest.raises(InputError, match=r"compute_delay: expected delays in \[0, Ts\)"):
+    with pytest.raises(InputError, match=r"compute_delay: expected delays in \[0, Ts\]"):
         sim.simulate(x0, 1.0, compute_delay=0.02)
 
 
