@@ -24,6 +24,17 @@ TS = 0.01  # s, paper section 4.3
 DEG = math.pi / 180
 
 
+def _linear_tilt(A_cl, a0, n):
+    """The tilt of the discrete linear loop x+ = A_cl x from x = (a0, 0, ...) at samples 0 .. n - 1."""
+    x = np.zeros(A_cl.shape[0])
+    x[0] = a0
+    out = np.empty(n)
+    for k in range(n):
+        out[k] = x[0]
+        x = A_cl @ x
+    return out
+
+
 @pytest.fixture(scope="module")
 def ncfmr2():
     return load_controller("paper:ncfmr2").ss  # Table 4, row 2
@@ -42,14 +53,7 @@ def test_delayed_sampled_simulation_matches_the_delayed_linear_discrete_loop(ncf
     assert np.max(np.abs(res.U)) < 1.0
     Gd = deploy.sampled_plant(linear_plant(vehicle).ss, TS, tau)
     Kd = ct.sample_system(ncfmr2, TS, method="tustin")
-    A_cl = closed_loop_system(Gd, Kd).A
-    z = np.zeros(A_cl.shape[0])
-    z[0] = a0
-    lin = []
-    for _ in range(res.alpha.shape[1]):
-        lin.append(z[0])
-        z = A_cl @ z
-    lin = np.array(lin)
+    lin = _linear_tilt(closed_loop_system(Gd, Kd).A, a0, res.alpha.shape[1])
     assert np.max(np.abs(res.alpha[0] - lin)) <= 1e-3 * a0
     assert (res.held_voltage is None) == (tau == 0.0)
     if tau:
@@ -150,13 +154,8 @@ def test_one_whole_sample_of_delay_in_both_simulator_engines_matches_the_linear_
     else:
         sim = ClosedLoopSimulator(DiscreteStep(Kd, u_max=vehicle.U_max), compute_delay=TS)
     res = sim.simulate([a0, 0.0, 0.0], 0.3, params=vehicle)
-    A_cl = closed_loop_system(deploy.sampled_plant(linear_plant(vehicle).ss, TS, TS), Kd).A
-    x = np.zeros(A_cl.shape[0])
-    x[0] = a0
-    lin = []
-    for _ in range(res.alpha.shape[1]):
-        lin.append(x[0])
-        x = A_cl @ x
+    lin = _linear_tilt(closed_loop_system(deploy.sampled_plant(linear_plant(vehicle).ss, TS, TS), Kd).A, a0,
+                       res.alpha.shape[1])
     assert np.max(np.abs(res.U)) < 1.0
-    assert np.max(np.abs(res.alpha[0] - np.array(lin))) <= 1e-3 * np.max(np.abs(lin))
+    assert np.max(np.abs(res.alpha[0] - lin)) <= 1e-3 * np.max(np.abs(lin))
     assert res.alpha[0, 1] == pytest.approx(lin[1], rel=1e-6)  # nothing applied during the first sample
