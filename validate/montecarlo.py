@@ -65,7 +65,7 @@ from derive.tolerance import Tolerances, draw_samples
 
 from .engine import executor
 from .recoverable import DEG, linear_gate, recovered, tail_steps
-from .simulator import ClosedLoopSimulator, SensorModel, check_compute_delay
+from .simulator import ClosedLoopSimulator, SensorModel, check_compute_delay, read_only
 
 __all__ = ["CHUNK", "MonteCarloCase", "MonteCarloStudy", "monte_carlo", "wilson_interval", "run_chunk",
            "monte_carlo_figure", "format_study", "check_monte_carlo", "T_SIM", "SETTLE_WINDOW", "WORST"]
@@ -193,12 +193,6 @@ def _run_chunk(job):
 
 
 # ------------------------------------------------------------------------------------ results
-
-def _ro(a):
-    a = np.array(a)
-    a.setflags(write=False)
-    return a
-
 
 @dataclass(frozen=True)
 class MonteCarloCase:
@@ -418,8 +412,8 @@ def _study(controller, parameter_set, n, seed, sampled, Ts, tilt_deg, t_sim, wor
     out = []
     for ci, c in enumerate(parameter_set.cases):
         st, up, me, off = (np.concatenate([p[i] for p in parts[ci]]) for i in range(4))
-        out.append(MonteCarloCase(c.name, int(n), int(seed), _ro(st), _ro(up), _ro(me),
-                                  _ro(off.reshape(int(n), len(tol.varying))), tol.varying, c.parameters))
+        out.append(MonteCarloCase(c.name, int(n), int(seed), read_only(st), read_only(up), read_only(me),
+                                  read_only(off.reshape(int(n), len(tol.varying))), tol.varying, c.parameters))
     seconds = time.perf_counter() - t0
     say(f"monte carlo {name}: done in {seconds:.1f} s")
     return MonteCarloStudy(name, int(n), int(seed), bool(sampled), float(Ts), float(tilt_deg), float(t_sim), tol,

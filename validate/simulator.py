@@ -279,10 +279,15 @@ class DiscreteStep(ControllerStep):
         return min(max(v, -self.u_max), self.u_max)
 
 
-def _ro(a):
-    a = np.array(a, dtype=float)
+def read_only(a, dtype=None):
+    """``r = read_only(a, dtype=None)``: a read-only copy of ``a`` (the arrays of the frozen result records)."""
+    a = np.array(a, dtype=dtype)
     a.setflags(write=False)
     return a
+
+
+def _ro(a):
+    return read_only(a, float)
 
 
 @dataclass(frozen=True)
