@@ -154,7 +154,6 @@ def generalized_stability_margin(plant, controller):
     Uw = np.hstack([E * np.eye(1), -E * Dk])
     Yx = np.hstack([Cp, np.zeros((1, n2))]) + Dp @ Ux
     Yw = Dp @ Uw
-    Ex = -Yx
     Ew = -Yw - np.hstack([np.zeros((1, 1)), np.eye(1)])
     Acl = closed_loop_matrix(Ap, Bp, Cp, Dp, Ak, Bk, Ck, Dk)
     Bcl = np.vstack([Bp @ Uw, Bk @ Ew])

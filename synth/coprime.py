@@ -157,7 +157,6 @@ def youla_controller(cf, Q):
     Q = ct.ss(Q * unit)
     Aq, Bq, Cq, Dq = (np.atleast_2d(np.asarray(m, float)) for m in (Q.A, Q.B, Q.C, Q.D))
     nq = Q.nstates
-    n = A.shape[0]
     # eta = e + C xh + D u, u = F xh + v, v = Cq xq + Dq eta
     # => eta (1 - D Dq) = e + (C + D F) xh + D Cq xq
     den = 1.0 - float(D[0, 0] * Dq[0, 0])

@@ -262,9 +262,6 @@ def make_weights(plants, knobs=None, u_max=15.0, omega=FREQUENCY_GRID):
         raise InputError(f"weight knobs: expected disturbance_attenuation*w_lo < w_hi but found "
                          f"{A:g}*{w_lo:g} >= {w_hi:g}")
     u_max = _positive("u_max", knobs.u_max if knobs.u_max is not None else u_max)
-    tilt = _positive("tilt_scale", knobs.tilt_scale)
-    wn = _positive("noise_rolloff_frequency", knobs.noise_rolloff_frequency)
-    gn = _positive("noise_rolloff_gain", knobs.noise_rolloff_gain)
     margin = _positive("uncertainty_margin", knobs.uncertainty_margin)
     wu = _positive("unmodelled_frequency", knobs.unmodelled_frequency)
     gu = _positive("unmodelled_gain", knobs.unmodelled_gain)

@@ -150,7 +150,6 @@ def interpolation_data(G, W):
     boundary = {}
     if n_zero_at_0:
         boundary[0] = float(np.real(complex(W(0.0))))
-    n = G.nstates
     rel = 0
     if at_inf:
         boundary[math.inf] = float(np.asarray(W.D)[0, 0])

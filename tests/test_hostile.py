@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from derive.controllers import controller_from_dict, load_controller
+from derive.controllers import controller_from_dict
 from derive.errors import ControllerSpecError, ParameterError
 from derive.io import OWNER_MARKER, Heartbeat, atomic_replace_dir, atomic_write_text, clean_stale_siblings
 from derive.params import load_parameters, parameters_from_dict

@@ -2,10 +2,8 @@
 
 import dataclasses
 
-import control as ct
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
 
 from derive import load_parameters, linear_plant
 from derive.errors import AssumptionError, InputError, SystemTypeError

@@ -126,13 +126,20 @@ class Recommendation:
     def controller(self):
         """The recommended controller in the controller-file format (a dict; discrete with ``dt`` for the
         front's point), or None."""
-        if self.point is not None:
-            return controller_to_dict(self.point.design.discrete, name=self.name,
-                                      metadata={"why": self.why, "ts": self.ts, "delay_samples": self.delay_samples})
-        if self.verdict is None:
+        return self.controller_file()
+
+    def controller_file(self, parameters=None):
+        """The controller-file dict of the recommendation (None without one); ``parameters``, the
+        parameter file's name, is added to its metadata (``controller/recommended.json``)."""
+        if self.point is None and self.verdict is None:
             return None
-        return controller_to_dict(self.verdict.controller.ss, name=self.name,
-                                  metadata={"why": self.why, "ts": self.ts})
+        meta = {"why": self.why, "ts": self.ts}
+        if parameters is not None:
+            meta["parameters"] = parameters
+        if self.point is not None:
+            meta["delay_samples"] = self.delay_samples
+        K = self.point.design.discrete if self.point is not None else self.verdict.controller.ss
+        return controller_to_dict(K, name=self.name, metadata=meta)
 
     def margins(self):
         """Per load case: (case, disk margin, gain margin low, high, phase margin deg, KS_inf)."""

@@ -22,15 +22,13 @@ writes them.
 
 from __future__ import annotations
 
-import math
 import os
 import shutil
 import tempfile
 from pathlib import Path
 
-import numpy as np
 
-from derive.controllers import controller_to_dict, load_controller, save_controller
+from derive.controllers import controller_to_dict, load_controller
 from derive.formatting import markdown_table as _table, number as _num
 from derive.io import atomic_replace_dir, atomic_write_text, dumps_json
 from derive.linearize import linear_plant
@@ -483,11 +481,8 @@ def _write_controller(build, report, rec):
 
     ctrl_dir = build / "controller"
     ctrl_dir.mkdir(parents=True, exist_ok=True)
-    K = rec.point.design.discrete if rec.point is not None else rec.verdict.controller.ss
-    meta = {"why": rec.why, "ts": rec.ts, "parameters": _file_name(report.parameters_source)}
-    if rec.point is not None:
-        meta["delay_samples"] = rec.delay_samples
-    path = save_controller(ctrl_dir / "recommended.json", K, metadata=meta, name=rec.name)
+    path = ctrl_dir / "recommended.json"
+    atomic_write_text(path, dumps_json(rec.controller_file(parameters=_file_name(report.parameters_source))) + "\n")
     export_controller(load_controller(str(path)), ts=rec.ts, params=report.parameter_set, out=ctrl_dir,
                       compute_delay=_export_delay(rec), source="controller/recommended.json")
 
