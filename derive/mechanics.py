@@ -161,12 +161,14 @@ class VehicleLagrangian:
         t = s.t
         ad, dd = s.alpha.diff(t), s.delta.diff(t)
         add, ddd = ad.diff(t), dd.diff(t)
-        sol = sp.solve(list(eqs), [add, ddd], dict=True)[0]
+        # The equations are linear in the accelerations: sympy's linear solver, then one fraction
+        # each (sympy.together).  That is sympy.simplify's result, term for term (tested), at a
+        # fiftieth of its cost; the simulator and the linearisation evaluate these very expressions.
+        (sol,) = sp.linsolve(list(eqs), [add, ddd])
         x1, x2, x3 = sp.symbols("alpha alpha_dot delta_dot", real=True)
         u, tau = sp.symbols("U tau_d", real=True)
         to_state = [(ad, x2), (dd, x3), (s.alpha, x1), (s.U, u), (s.tau_d, tau)]
-        acc_a = sp.simplify(sol[add].subs(to_state))
-        acc_d = sp.simplify(sol[ddd].subs(to_state))
+        acc_a, acc_d = (sp.together(a.subs(to_state)) for a in sol)
         rhs = sp.Matrix([x2, acc_a, acc_d])
         return EquationsOfMotion(
             lagrange_equations=tuple(sp.simplify(e) for e in eqs),

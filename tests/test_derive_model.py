@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from derive import (disturbed_dynamics_function, dynamics_function, equations_of_motion, linear_plant,
                     linearization, load_parameters, tf_coefficients)
 from derive.linearize import _numeric_functions, printed_matrices
-from derive.mechanics import symbols
+from derive.mechanics import VehicleLagrangian, symbols
 
 
 def _paper_symbols():
@@ -42,6 +42,29 @@ def test_lagrange_equations_are_eqs_7_and_10():
     got10 = eom.lagrange_equations[1]
     assert sp.simplify(got7 - eq7) == 0
     assert sp.simplify(got10 - eq10) == 0
+
+
+def test_accelerations_are_sympy_simplify_of_the_solved_lagrange_equations():
+    # the derivation solves with sympy.linsolve and forms one fraction each (sympy.together); that is
+    # term for term what sympy.solve + sympy.simplify give, so every number computed from them is too
+    s, _ = _paper_symbols()
+    eom = equations_of_motion()
+    t = s.t
+    ad, dd = s.alpha.diff(t), s.delta.diff(t)
+    eqs = VehicleLagrangian().method.form_lagranges_equations()
+    sol = sp.solve(list(eqs), [ad.diff(t), dd.diff(t)], dict=True)[0]
+    x1, x2, x3 = eom.state
+    u, tau = eom.inputs
+    to_state = [(ad, x2), (dd, x3), (s.alpha, x1), (s.U, u), (s.tau_d, tau)]
+    ref = tuple(sp.simplify(sol[a.diff(t)].subs(to_state)) for a in (ad, dd))
+    assert eom.accelerations == ref
+    assert tuple(eom.rhs) == (x2,) + ref
+    # eq. (7) solved for the tilt acceleration with U = tau_d = 0 and no flywheel spin: g F sin(alpha) / (E - I_f)
+    p = {n: s[n] for n in ("I_b", "h_b", "m_b", "h_f", "m_f", "g")}
+    F = p["m_b"] * p["h_b"] + p["m_f"] * p["h_f"]
+    E_minus_If = p["m_b"] * p["h_b"] ** 2 + p["m_f"] * p["h_f"] ** 2 + p["I_b"]
+    free = eom.accelerations[0].subs({u: 0, tau: 0, x3: 0})
+    assert sp.simplify(free - p["g"] * F * sp.sin(x1) / E_minus_If) == 0
 
 
 def test_linearisation_A_is_printed_eq_13():

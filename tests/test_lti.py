@@ -14,6 +14,7 @@ import math
 import control as ct
 import numpy as np
 import pytest
+import scipy.linalg as sla
 from hypothesis import HealthCheck, assume, example, given, settings, strategies as st
 
 from derive.controllers import zpk_to_ss
@@ -113,6 +114,36 @@ def test_architecture_formula_and_batching():
     many = closed_loop_matrix(A[0], B[0], C[0], np.zeros((1, 1)), np.zeros((0, 0)), np.zeros((0, 1)),
                               np.zeros((1, 0)), Dks)
     assert many.shape == (4, 3, 3) and np.allclose(many[2], A[0] - Dks[2, 0, 0] * B[0] @ C[0])
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 100_000), st.integers(0, 3), st.booleans())
+def test_one_loop_is_the_batched_formula_bit_for_bit(seed, nk, plant_feedthrough):
+    # the unbatched path (no broadcasting, 1/entry for a SISO loop) is the batched one, to the bit
+    rng = np.random.default_rng(seed)
+    A, B, C = rng.normal(size=(3, 3)), rng.normal(size=(3, 1)), rng.normal(size=(1, 3))
+    D = rng.normal(size=(1, 1)) if plant_feedthrough else np.zeros((1, 1))
+    Ak, Bk, Ck, Dk = (rng.normal(size=s) * 10.0 ** rng.uniform(-3, 3) for s in ((nk, nk), (nk, 1), (1, nk), (1, 1)))
+    one = closed_loop_matrix(A, B, C, D, Ak, Bk, Ck, Dk)
+    batch = closed_loop_matrix(A[None], B[None], C[None], D[None], Ak, Bk, Ck, Dk)
+    assert one.shape == (3 + nk, 3 + nk) and np.array_equal(one, batch[0])
+    R = np.linalg.inv(np.eye(1) + Dk @ D)                 # the textbook form, to rounding
+    ref = np.block([[A - B @ (R @ Dk) @ C, B @ (R @ Ck)], [-Bk @ (C - D @ (R @ Dk) @ C), Ak - Bk @ D @ (R @ Ck)]])
+    assert np.allclose(one, ref, rtol=1e-12, atol=1e-12 * (1 + np.max(np.abs(ref))))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 100_000), st.integers(1, 9), st.floats(-6, 6))
+def test_stability_tolerance_is_the_balanced_norm_of_scipy(seed, n, log_scale):
+    # LAPACK's xGEBAL called directly gives scipy.linalg.matrix_balance's balanced matrix, to the bit
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(n, n)) * 10.0 ** (log_scale + rng.uniform(-3, 3, size=(n, 1)))
+    ref = 1e-9 * max(1.0, float(np.linalg.norm(sla.matrix_balance(A, permute=False)[0], 1)))
+    assert stability_tolerance(A) == ref
+    assert stability_tolerance(A.T.copy()) == 1e-9 * max(1.0, float(np.linalg.norm(
+        sla.matrix_balance(A.T, permute=False)[0], 1)))
+    with pytest.raises(ValueError, match="must not contain infs or NaNs"):
+        stability_tolerance(np.where(np.eye(n) > 0, np.nan, A))
 
 
 def test_ill_posed_loop_and_mixed_time_domains_are_rejected():

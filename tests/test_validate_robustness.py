@@ -37,8 +37,8 @@ def test_ncfmr2_robust_and_worst_case_beats_a_grid(ps):
     assert res.robustly_stable and res.stable_fraction == 1.0
     assert res.worst_max_real_pole >= grid.max() - 1e-9      # search at least as bad as a 21x21 grid
     assert res.worst_max_real_pole < 0
-    assert res.worst_max_real_pole == pytest.approx(
-        box_max_real_pole(K, res.worst_load_mass, res.worst_h_b, ps.nominal), abs=1e-12)
+    # the search's objective (the abscissa alone) is the classification's abscissa, to the bit
+    assert res.worst_max_real_pole == box_max_real_pole(K, res.worst_load_mass, res.worst_h_b, ps.nominal)
 
 
 def test_zilouchian2_partly_stable_fraction_matches_grid(ps):

@@ -71,6 +71,10 @@ class _ClosedLoopSpectrum:
         st = classify_poles(self.matrix(params))
         return st.abscissa, st.abscissa_off_boundary, st.boundary_poles, st.tolerance, st.marginal
 
+    def abscissa(self, params):
+        """The first entry of ``self(params)`` alone (the largest real part of the same eigenvalues)."""
+        return float(np.max(np.linalg.eigvals(self.matrix(params)).real))
+
 
 def _max_real(controller, params):
     return _ClosedLoopSpectrum(controller)(params)
@@ -188,8 +192,8 @@ def robust_stability_box(controller, nominal=None, box=None, samples=512, seed=0
         starts = pts[np.argsort(-values)[:local_searches]]
 
         def neg(q):
-            q = np.clip(q, lo, hi)
-            return -spectrum(box.parameters(nominal, *q, validate=False))[index]
+            p = box.parameters(nominal, *np.clip(q, lo, hi), validate=False)
+            return -(spectrum.abscissa(p) if index == 0 else spectrum(p)[index])
 
         for q0 in starts:
             if not np.all(hi > lo):

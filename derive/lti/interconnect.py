@@ -37,12 +37,19 @@ from derive.lti.siso import as_siso
 __all__ = ["closed_loop_matrix", "closed_loop_system", "closed_loop_poles", "sort_poles"]
 
 
+_ILL_POSED = "closed loop: I + D_k D is singular (expected a well-posed loop: 1 + D_k D_G != 0)"
+
+
 def _gains(D, Dk, Ck):
     """R D_k and R C_k with R = (I + D_k D)^-1 (batched); InputError when I + D_k D is singular."""
     den = np.eye(Dk.shape[-2]) + Dk @ D
+    if den.shape == (1, 1):   # one loop, SISO: the determinant and the inverse are the entry and 1/entry
+        if abs(den[0, 0]) < 1e-12:
+            raise InputError(_ILL_POSED)
+        R = 1.0 / den
+        return R @ Dk, R @ Ck
     if np.any(np.abs(np.linalg.det(den)) < 1e-12):
-        raise InputError("closed loop: I + D_k D is singular (expected a well-posed loop: "
-                         "1 + D_k D_G != 0)")
+        raise InputError(_ILL_POSED)
     R = np.linalg.inv(den)
     return R @ Dk, R @ Ck
 
@@ -76,6 +83,12 @@ def closed_loop_matrix(A, B, C, D, Ak, Bk, Ck, Dk):
     A, B, C, D, Ak, Bk, Ck, Dk = (np.asarray(m, dtype=float) for m in (A, B, C, D, Ak, Bk, Ck, Dk))
     Dr, Cr = _gains(D, Dk, Ck)
     blocks = ((A - B @ Dr @ C, B @ Cr), (-Bk @ (C - D @ Dr @ C), Ak - Bk @ (D @ Cr)))
+    if all(b.ndim == 2 for row in blocks for b in row):   # one loop (the load-box searches): no broadcasting
+        n = A.shape[0]
+        out = np.empty((n + Ak.shape[0],) * 2)
+        out[:n, :n], out[:n, n:] = blocks[0]
+        out[n:, :n], out[n:, n:] = blocks[1]
+        return out
     lead = np.broadcast_shapes(*(b.shape[:-2] for row in blocks for b in row))
     rows = [np.concatenate([np.broadcast_to(b, lead + b.shape[-2:]) for b in row], axis=-1)
             for row in blocks]

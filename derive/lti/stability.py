@@ -30,6 +30,8 @@ import scipy.linalg as sla
 
 from derive.lti.interconnect import sort_poles
 
+_gebal = sla.get_lapack_funcs("gebal", dtype=np.float64)
+
 __all__ = ["Stability", "stability_tolerance", "classify_poles", "is_stable"]
 
 
@@ -44,8 +46,16 @@ def stability_tolerance(A):
     ----------
     Golub & Van Loan (2013), section 7.3.
     """
-    Ab = sla.matrix_balance(np.asarray(A, float), permute=False)[0] if np.size(A) else A
-    return 1e-9 * max(1.0, float(np.linalg.norm(Ab, 1))) if np.size(A) else 1e-9
+    A = np.asarray(A, float)
+    if not A.size:
+        return 1e-9
+    if A.ndim == 2 and np.isfinite(A).all():
+        # LAPACK's xGEBAL (job 'S'), as scipy.linalg.matrix_balance(A, permute=False) calls it,
+        # without that wrapper's checks and batching: the same balanced matrix, a fifth of the cost
+        Ab = _gebal(A, scale=1, permute=0)[0]
+    else:
+        Ab = sla.matrix_balance(A, permute=False)[0]
+    return 1e-9 * max(1.0, float(np.linalg.norm(Ab, 1)))
 
 
 def _semisimple(A, boundary_poles, tol, discrete):
