@@ -113,3 +113,15 @@ def test_sampled_recoverable_tilt(nominal, limit):
     assert 0 < r.tilt_deg <= limit.limit_deg
     z = recoverable_tilt(load_controller("paper:zhou2").ss, nominal, sampled=True, Ts=0.01)
     assert z.linear_gate == "unstable" and z.tilt_deg == 0.0
+
+
+def test_case_limits_are_the_two_limits_of_each_case(nominal, limit):
+    # one job for several cases: the same limits as one call each (the problems are only built once)
+    from validate.recoverable import case_limits, delayed_physical_limit
+    light = nominal.replace(m_b=nominal.m_b + 1.0)
+    rows = case_limits((("nominal", nominal), ("light", light)), 0.01, 1)
+    assert [r[0] for r in rows] == ["nominal", "light"]
+    assert rows[0][1] == limit and rows[1][1] == physical_limit(light)
+    assert rows[0][2] == delayed_physical_limit(nominal, 0.01, 1) and rows[0][2].lead == pytest.approx(0.01)
+    assert rows[0][2].limit_deg < rows[0][1].limit_deg
+    assert case_limits((("nominal", nominal),), 0.01, 0) == [("nominal", limit, None)]

@@ -706,6 +706,19 @@ def delayed_physical_limit(params=None, ts=0.01, delay=1, **options):
     return physical_limit(params, lead=float(delay) * float(ts), **options)
 
 
+def case_limits(cases, ts=0.01, delay=0):
+    """``[(name, limit, delayed)] = case_limits(cases, ts, delay)``: both physical limits of each case.
+
+    ``cases`` are ``(name, VehicleParameters)`` pairs; ``limit`` is
+    :func:`physical_limit`, ``delayed`` :func:`delayed_physical_limit` with
+    ``delay`` samples of ``ts`` (None for ``delay = 0``).  One job for a few
+    cases: the optimal-control problems are built once per process (about
+    1.8 s, more than one case's solves), and every case reuses them.
+    """
+    return [(name, physical_limit(p), delayed_physical_limit(p, ts, delay) if delay else None)
+            for name, p in cases]
+
+
 @dataclass(frozen=True)
 class RecoveryCase:
     """Recoverable tilt and physical limit on one load case; ``fraction`` = tilt / limit."""

@@ -61,7 +61,7 @@ from synth.fixed import plant_optima
 from synth.weights import default_weights, weighted_objective
 
 from validate.closed_loop import analyze_closed_loop
-from validate.recoverable import delayed_physical_limit, physical_limit
+from validate.recoverable import case_limits
 from validate.deploy import deployment_study, discretize, sampled_closed_loop
 from validate.engine import default_workers, executor
 from validate.parallel import tick, ticks
@@ -83,6 +83,9 @@ REDUCTION_SET = (("balancmr", 4), ("bstmr", 4), ("balancmr", 5), ("bstmr", 5), (
 FIXED_ORDERS = (1, 2, 3)
 #: Load cases per job of the plant optima (each case's full-order H-inf optimum).
 OPTIMA_CHUNK = 25
+#: Load cases per job of physical limits (validate.recoverable.case_limits): a worker builds the
+#: optimal-control problems once, so a few cases share one job.
+LIMIT_CHUNK = 8
 
 
 def _chunks(seq, size):
@@ -377,24 +380,25 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
         heartbeat.track(f"validation of {n_assess} controllers on {len(parameter_set.cases)} load cases",
                         lambda: (ticks() - start, n_assess * per_job), unit="controller-case checks")
         # longest jobs first, so that none of them starts last: the sampled loop's front (it needs
-        # only the controllers known now), the physical limit of each case once (not once per
-        # worker process), the searches (highest order first), the RH-inf assessments (their fast
+        # only the controllers known now), both physical limits of each case (a few cases a job, so
+        # that one process builds the optimal-control problems for them), the searches (highest order first), the RH-inf assessments (their fast
         # modes make the recoverable-tilt simulations long); each search's own jobs when it is
         # done; the many short assessments (printed and reduced controllers) last
         from validate.report.front import front_markers, front_section
         front_job = pool.submit(front_section, parameter_set,
                                 tuple((k.key, k.ss) for k in controllers if k.origin in ("paper", "reduced")))
-        limit_jobs = [(c.name, pool.submit(physical_limit, c.parameters)) for c in parameter_set.cases]
         req = parameter_set.requirements
-        delayed_jobs = [(c.name, pool.submit(delayed_physical_limit, c.parameters, req.ts, req.delay))
-                        for c in parameter_set.cases] if req.delay else []
+        limit_jobs = [pool.submit(case_limits, tuple((c.name, c.parameters) for c in chunk), req.ts, req.delay)
+                      for chunk in _chunks(parameter_set.cases, LIMIT_CHUNK)]
         # (designed on at most DESIGN_CASES representative cases plus the binding ones, certified on all)
         fixed_jobs = {n: pool.submit(fixed_search_all_cases, parameter_set, order=n, weights=weights, seed=0)
                       for n in sorted(fixed_orders, reverse=True)}
         # each case's own full-order optimum, in chunks of cases (one job each)
         optima_jobs = [pool.submit(plant_optima, _replace(parameter_set, cases=chunk), weights)
                        for chunk in _chunks(parameter_set.cases, OPTIMA_CHUNK)]
-        phys_limits = {name: job.result() for name, job in limit_jobs}
+        case_limit_rows = [row for job in limit_jobs for row in job.result()]
+        phys_limits = {name: limit for name, limit, _ in case_limit_rows}
+        delayed_limits = {name: delayed for name, _, delayed in case_limit_rows if delayed is not None}
 
         def submit_assess(ks):
             return {k.key: pool.submit(assess, k, parameter_set, weights, tick, limits=phys_limits,
@@ -421,7 +425,7 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
         markers_job = pool.submit(front_markers, parameter_set, tuple((k.key, k.ss) for k in fixed_controllers))
         front = front_job.result()
         recovery_jobs = _front_recovery(pool, front, parameter_set, phys_limits,
-                                        {name: job.result() for name, job in delayed_jobs} or phys_limits)
+                                        delayed_limits or phys_limits)
         submitted.update(submit_assess(k for k in controllers if k.key not in submitted))
         jobs = [(k, submitted[k.key]) for k in controllers] + [fixed_assess[n] for n in fixed_orders]
         verdicts = []
