@@ -213,3 +213,23 @@ def test_fall_freezes_the_record():
     a = np.r_[0.0, 1.0, 2.0, 3.5, 7.0, np.nan]
     frozen = _result([a]).frozen_after_fall()
     np.testing.assert_array_equal(frozen.alpha[0], [0.0, 1.0, 2.0, 3.5, 3.5, 3.5])
+
+
+def test_a_batch_maps_the_one_compiled_trajectory(ncfmr2, nominal, tmp_path, monkeypatch):
+    # one C compilation per controller and horizon: batches of any size map the compiled trajectory,
+    # and give each trajectory exactly as simulated alone (the virtual machine agrees to rounding)
+    monkeypatch.setenv("FLYWHEEL_BIKE_CACHE", str(tmp_path))
+    K = ct.ss(ct.series(ncfmr2, ct.tf([1.0], [1 / 3000.0, 1.0])))      # a fast lag: many RK4 substeps
+    sim = ClosedLoopSimulator(K)
+    x0 = np.array([[t * DEG, 0.0, 0.0] for t in (1.0, 2.0, 3.0, 4.0, 5.0)])
+    batch = sim.simulate(x0, 12.0, params=nominal, record_every=5)
+    alone = [sim.simulate(x, 12.0, params=nominal, record_every=5) for x in x0[[0, 3]]]
+    pair = sim.simulate(x0[[0, 3]], 12.0, params=nominal, record_every=5)
+    assert len(list(tmp_path.glob("sim_*.so"))) == 1
+    for i, k in enumerate((0, 3)):
+        assert np.array_equal(batch.alpha[k], alone[i].alpha[0]) and np.array_equal(pair.alpha[i], alone[i].alpha[0])
+        # (the last voltage is formed after the run, by numpy: a batch's matrix product may round differently)
+        assert np.array_equal(batch.U[k, :-1], alone[i].U[0, :-1])
+        assert batch.U[k, -1] == pytest.approx(alone[i].U[0, -1], rel=1e-12, abs=1e-15)
+    vm = ClosedLoopSimulator(K, jit=False).simulate(x0[:1], 12.0, params=nominal, record_every=5)
+    assert np.allclose(vm.alpha[0], alone[0].alpha[0], rtol=1e-9, atol=1e-12)

@@ -96,6 +96,8 @@ STEP_ENGINE_MAX_STEP = 1e-3
 #: about 0.6 s to generate and compile its C code on a cold cache (measured on this project's
 #: 2-core machine; e.g. the single trajectory that opens each recoverable-tilt search).
 VM_MAX_STEPS = 25_000
+#: Flags of the C compiler for the simulators (part of the cache key).
+CC_FLAGS = ("-O3", "-march=native")
 
 
 @dataclass(frozen=True)
@@ -745,10 +747,15 @@ class ClosedLoopSimulator:
         key = (n_rec, record_every, n_batch, parallel)
         fn = self._cache.get(key)
         if fn is None:
-            traj = self._trajectory_function(n_rec, record_every)
-            fn = traj.map(n_batch, parallel) if n_batch > 1 else traj
+            single = self._trajectory_function(n_rec, record_every)
             if self.jit and n_batch * n_rec * record_every * self.substeps > VM_MAX_STEPS:
-                fn = _compile(fn)
+                # one trajectory compiled, and a batch maps that compiled code: one compilation per
+                # controller and horizon, whatever the batch sizes (the same numbers as a compiled map)
+                compiled = ("compiled", n_rec, record_every)
+                if compiled not in self._cache:
+                    self._cache[compiled] = _compile(single)
+                single = self._cache[compiled]
+            fn = single.map(n_batch, parallel) if n_batch > 1 else single
             self._cache[key] = fn
         return fn
 
@@ -885,13 +892,13 @@ def _compile(fn):
             cg.add(fn)
             cg.generate(tmp + os.sep)
             code = open(os.path.join(tmp, cname), encoding="utf-8").read()
-            digest = hashlib.sha256((code + "|-O3 -march=native").encode()).hexdigest()[:20]
+            digest = hashlib.sha256((code + "|" + " ".join(CC_FLAGS)).encode()).hexdigest()[:20]
             lib = os.path.join(_cache_dir(), f"sim_{digest}.so")
             if not os.path.exists(lib):
                 cc = os.environ.get("CC", "cc")
                 tmp_lib = f"{lib}.{os.getpid()}.tmp"
                 try:
-                    subprocess.run([cc, "-O3", "-march=native", "-shared", "-fPIC", os.path.join(tmp, cname), "-o", tmp_lib],
+                    subprocess.run([cc, *CC_FLAGS, "-shared", "-fPIC", os.path.join(tmp, cname), "-o", tmp_lib],
                                    check=True, capture_output=True)
                     os.replace(tmp_lib, lib)
                 finally:
