@@ -247,6 +247,73 @@ def test_lower_bounds_hold_for_a_stabilising_design(ps, ctx_d1):
     assert 1 / abs(Gs) == pytest.approx(lb.ks_nominal, rel=1e-5)
 
 
+def _worst_case_json(wc):
+    return json.dumps(wc.to_dict(), sort_keys=True)
+
+
+def test_kept_norms_are_the_norms_of_the_same_loops(ps):
+    from derive.lti import closed_loop_system, hinf_norm
+    from synth.fixed.sampled import _plant_ss
+
+    ctx = SampledContext(ps, sampled_spec(TS, 1), order=2, certify_grid=(3, 3))
+    Kd = discrete_controller(FIXED2, ctx.spec)
+    seen = set()
+    for p in ctx.cases[:2] + ctx.dense[:2]:
+        M = closed_loop_system(_plant_ss(p, TS), Kd)
+        for k in range(3):                                     # T, S, KS
+            ref = hinf_norm(M[k, 0])
+            assert ctx.hinf(M[k, 0]) == ref                   # first call: computed
+            assert ctx.hinf(M[k, 0]) == ref                   # second call: kept, the same numbers
+            seen.add(ref)
+    assert len(seen) == 12                                     # every loop kept apart from the others
+    # an unstable loop keeps (inf, 0.0)
+    bad = closed_loop_system(_plant_ss(ctx.cases[0], TS), ct.ss([], [], [], [[1e-3]], dt=TS))
+    assert ctx.hinf(bad[1, 0]) == hinf_norm(bad[1, 0]) == (math.inf, 0.0)
+
+
+def test_certificate_with_kept_work_equals_the_certificate_from_scratch(ps):
+    """The norms, box responses and local-search values kept in a context change no number: a
+    certificate after other work in the same context equals one from a fresh context."""
+    spec = sampled_spec(TS, 1)
+    warm = SampledContext(ps, spec, order=2, certify_grid=(5, 5))
+    K2 = ct.ss(ct.zpk([-0.1115, -6.093], [-16.73, 0.04253], -1500.0))
+    certify_sampled(K2, warm)                                  # fills the context with another loop's work
+    first = certify_sampled(FIXED2, warm)
+    again = certify_sampled(FIXED2, warm)
+    fresh = certify_sampled(FIXED2, SampledContext(ps, spec, order=2, certify_grid=(5, 5)))
+    assert first[0].stable and first[0].n_points > 5 * 5 + len(ps.cases)   # the local search ran
+    assert _worst_case_json(first[0]) == _worst_case_json(again[0]) == _worst_case_json(fresh[0])
+    assert first[1] == again[1] == fresh[1]
+
+
+def test_box_search_on_kept_responses_is_the_search_on_new_ones(ps):
+    """The box search evaluates each named plant once, on its kept unit-circle response: the same
+    point as the search that evaluates every visit anew."""
+    import scipy.optimize
+
+    from derive.lti import is_stable
+    from synth.fixed.sampled import _box_local_search, _controller_matrices, _loop_A, _response
+
+    ctx = SampledContext(ps, sampled_spec(TS, 1), order=2, certify_grid=(3, 3))
+    Km = _controller_matrices(FIXED2, ctx.spec)
+    (m_lo, m_hi), (h_lo, h_hi) = ctx.box.bounds
+    Kz = _response(*Km, ctx.dense_w, TS)
+    p_new = ctx.plant_at(0.5 * (m_lo + m_hi) + 1e-3, h_lo)
+    assert np.array_equal(ctx.dense_responses((p_new,))[0], ctx._response(p_new, ctx.dense_w))
+
+    def neg_s(v):                                              # no kept values
+        p = ctx.plant_at(min(max(v[0], m_lo), m_hi), min(max(v[1], h_lo), h_hi))
+        if not is_stable(_loop_A(p.A, p.B, p.C, Km), TS):
+            return -1e6
+        return -float(np.max(np.abs(1.0 / (1.0 + ctx._response(p, ctx.dense_w) * Kz))))
+
+    for m0, h0 in ((m_lo, h_hi), (0.5 * (m_lo + m_hi), 0.5 * (h_lo + h_hi))):
+        r = scipy.optimize.minimize(neg_s, [m0, h0], method="Powell", bounds=[(m_lo, m_hi), (h_lo, h_hi)],
+                                    options={"maxfev": 24, "xtol": 1e-3, "ftol": 1e-4})
+        ref = (float(min(max(r.x[0], m_lo), m_hi)), float(min(max(r.x[1], h_lo), h_hi)))
+        assert _box_local_search(ctx, Km, m0, h0) == (ref, r.nfev)
+
+
 def test_spec_collects_every_problem():
     with pytest.raises(InputError, match=r"sampling time Ts: .* found -1.*delay: expected 0 or 1 .* found 2"):
         sampled_spec(-1, 2)

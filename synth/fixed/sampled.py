@@ -68,7 +68,7 @@ import scipy.signal
 from derive.checks import positive_number
 from derive.errors import InfeasibleError, InputError
 
-from derive.lti import closed_loop_matrix, closed_loop_system, disk_margin, freqresp, hinf_norm, is_stable
+from derive.lti import classify_poles, closed_loop_matrix, closed_loop_system, disk_margin, freqresp, hinf_norm, is_stable
 from derive.lti import tustin_constant
 from derive.lti.threads import single_blas_thread
 
@@ -280,6 +280,7 @@ class SampledContext:
         self._radii_cache = {}
         self._stack_cache = {}
         self._dense_cache = {}
+        self._hinf_cache = {}
         self.lower_bounds = lower_bounds(parameter_set, spec)
         self._dense_G = self.dense_responses(self.cases + self.dense)
 
@@ -351,6 +352,21 @@ class SampledContext:
         hit = self._stack_cache.get(key)
         if hit is None:
             hit = self._stack_cache[key] = tuple(np.array([getattr(p, k) for p in plants]) for k in "ABC")
+        return hit
+
+    def hinf(self, sys):
+        """:func:`derive.lti.hinf_norm` of ``sys``, kept per system (its time base and the bytes of its
+        matrices): the design and its certificate close the same loop more than once (a refinement
+        at the end of one descent and at the start of the next, a front's point starting from its
+        neighbour's controller, the certificate of the controller the last refinement was made at;
+        ``control.sample_system`` and the optimiser's Tustin give the same discrete matrices)."""
+        mats = tuple(np.asarray(M, float) for M in (sys.A, sys.B, sys.C, sys.D))
+        key = (sys.dt,) + tuple(M.shape for M in mats) + tuple(M.tobytes() for M in mats)
+        hit = self._hinf_cache.get(key)
+        if hit is None:
+            if len(self._hinf_cache) > 4096:
+                self._hinf_cache.clear()
+            hit = self._hinf_cache[key] = hinf_norm(sys)
         return hit
 
     def dense_responses(self, plants):
@@ -477,11 +493,11 @@ class WorstCase:
                 "points": self.n_points, "box_grid": list(self.box_grid)}
 
 
-def _exact_plant(p, Kd, ts):
+def _exact_plant(p, Kd, ctx):
     """||S||inf (and where), ||T||inf of plant p's discrete loop, and the loop (outputs T, S, KS)."""
-    M = closed_loop_system(_plant_ss(p, ts), Kd)
-    s, fs = hinf_norm(M[1, 0])
-    t, _ = hinf_norm(M[0, 0])
+    M = closed_loop_system(_plant_ss(p, ctx.spec.ts), Kd)
+    s, fs = ctx.hinf(M[1, 0])
+    t, _ = ctx.hinf(M[0, 0])
     return s, fs, t, M
 
 
@@ -503,8 +519,9 @@ def certify_sampled(K, ctx, local_search=True, top=4, margins=True):
     Km = tuple(np.asarray(X, float) for X in (Kd.A, Kd.B, Kd.C, Kd.D))
     pts = ctx.cases + ctx.dense
     Acl = _loop_A(*ctx._stack(pts), Km)
-    rho = np.max(np.abs(np.linalg.eigvals(Acl)), axis=1)
-    stable = bool(all(is_stable(A, spec.ts) for A in Acl))
+    poles = np.linalg.eigvals(Acl)
+    rho = np.max(np.abs(poles), axis=1)
+    stable = bool(all(classify_poles(A, spec.ts, poles=ev).stable for A, ev in zip(Acl, poles)))
     Kz = _response(*Km, ctx.dense_w, spec.ts)
     L = ctx._dense_G * Kz[None, :]
     S = np.max(np.abs(1.0 / (1.0 + L)), axis=1)
@@ -520,8 +537,8 @@ def certify_sampled(K, ctx, local_search=True, top=4, margins=True):
     ks_nom = math.nan
     exact = {}
     for i, p in enumerate(ctx.cases):
-        s, fs, t, M = _exact_plant(p, Kd, spec.ts)
-        ks, _ = hinf_norm(M[2, 0])
+        s, fs, t, M = _exact_plant(p, Kd, ctx)
+        ks, _ = ctx.hinf(M[2, 0])
         if i == 0:
             ks_nom = ks
         exact[i] = (s, fs, t)
@@ -529,11 +546,11 @@ def certify_sampled(K, ctx, local_search=True, top=4, margins=True):
     order = np.argsort(-S)
     for i in order[:top]:
         if i not in exact:
-            s, fs, t, _ = _exact_plant(pts[i], Kd, spec.ts)
+            s, fs, t, _ = _exact_plant(pts[i], Kd, ctx)
             exact[int(i)] = (s, fs, t)
     for i in order[:top]:
         if i not in exact:
-            s, fs, t, _ = _exact_plant(pts[i], Kd, spec.ts)
+            s, fs, t, _ = _exact_plant(pts[i], Kd, ctx)
             exact[int(i)] = (s, fs, t)
     for i in range(len(pts)):
         s, fs, t = exact.get(i, (float(S[i]), math.nan, float(T[i])))
@@ -557,7 +574,7 @@ def certify_sampled(K, ctx, local_search=True, top=4, margins=True):
                 wc = WorstCase(math.inf, p.name, math.nan, math.inf, p.name, ks_nom, 0.0, 0.0, 0.0, r,
                                False, n_points, ctx.certify_grid)
                 return wc, tuple(table)
-            s, fs, t, _ = _exact_plant(p, Kd, spec.ts)
+            s, fs, t, _ = _exact_plant(p, Kd, ctx)
             if s > s_best[0]:
                 s_best = (s, p.name, fs)
             if t > t_best[0]:
@@ -588,16 +605,22 @@ def _box_local_search(ctx, Km, m0, h0):
     (m_lo, m_hi), (h_lo, h_hi) = ctx.box.bounds
     Kz = _response(*Km, ctx.dense_w, ctx.spec.ts)
     count = [0]
+    values = {}         # per plant: the box points the search visits map onto few named plants
 
     def neg_s(v):
         m = min(max(v[0], m_lo), m_hi)
         h = min(max(v[1], h_lo), h_hi)
         p = ctx.plant_at(m, h)
         count[0] += 1
-        if not is_stable(_loop_A(p.A, p.B, p.C, Km), ctx.spec.ts):
-            return -1e6
-        L = ctx._response(p, ctx.dense_w) * Kz
-        return -float(np.max(np.abs(1.0 / (1.0 + L))))
+        hit = values.get(p.name)
+        if hit is None:
+            if not is_stable(_loop_A(p.A, p.B, p.C, Km), ctx.spec.ts):
+                hit = -1e6
+            else:
+                L = ctx.dense_responses((p,))[0] * Kz
+                hit = -float(np.max(np.abs(1.0 / (1.0 + L))))
+            values[p.name] = hit
+        return hit
 
     r = scipy.optimize.minimize(neg_s, [m0, h0], method="Powell",
                                 bounds=[(m_lo, m_hi), (h_lo, h_hi)],
@@ -714,7 +737,8 @@ def _slsqp(ctx, theta0, w, ks_max, maxiter=150, band=math.log(4.0)):
 
     def consider(zv):
         t_ = th(zv)
-        lS, _, lK, _ = _rows(ctx, t_, w, G)
+        hit = cache.get(zv[:npar].tobytes())        # the iterate's rows, when the solver has just evaluated them
+        lS, _, lK, _ = hit if hit is not None else _rows(ctx, t_, w, G)
         if np.max(lK) > math.log(ks_max) or np.any(np.log(ctx.radii(t_, plants)) > 0.5 * lrho):
             return
         v = float(np.max(lS))
@@ -748,9 +772,9 @@ def _refine(ctx, theta, w):
     Kd = ct.ss(*Km, dt=ctx.spec.ts)
     for i, p in enumerate(ctx.design):
         M = closed_loop_system(_plant_ss(p, ctx.spec.ts), Kd)
-        fs.append(hinf_norm(M[1, 0])[1])           # S (0.0 when unstable: nothing to add)
+        fs.append(ctx.hinf(M[1, 0])[1])            # S (0.0 when unstable: nothing to add)
         if i == 0:
-            fs.append(hinf_norm(M[2, 0])[1])       # KS
+            fs.append(ctx.hinf(M[2, 0])[1])        # KS
     new = [w]
     for f in fs:
         if math.isfinite(f) and f > 0:
