@@ -885,18 +885,21 @@ def _sampled_design(ctx, ks_max, theta0, n_seeds, rounds, max_added, verbose):
     history = []
 
     def descend(th, w, budget, n_rounds):
+        # the grid returned is not refined at the last iterate: a later descent from it starts by
+        # refining there (the same grid: a refinement adds the peaks of the current design plants,
+        # which only grow in number, to the grid it is given)
         cur, val = th, math.inf
         w = _refine(ctx, th, w)
-        for _ in range(n_rounds):
+        for k in range(n_rounds):
             new, v = _slsqp(ctx, cur, w, budget)
             if new is None:
                 break
             done = math.isfinite(val) and val - v < 1e-4
             cur, val = new, v
             history.append(math.exp(v))
-            w = _refine(ctx, cur, w)
-            if done:
+            if done or k == n_rounds - 1:
                 break
+            w = _refine(ctx, cur, w)
         return cur, val, w
 
     best = None
