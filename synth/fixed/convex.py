@@ -41,6 +41,8 @@ Optim. Eng. 17 (2016) 263-287.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import cvxpy as cp
 import numpy as np
 
@@ -48,7 +50,28 @@ from synth.conic import solve_conic
 from synth.fixed.core import grid_objective
 from synth.fixed.seeds import closed_loop_abscissas
 
-__all__ = ["ConvexConcaveProblem", "convex_concave"]
+__all__ = ["ConvexConcaveProblem", "StepRows", "convex_concave"]
+
+
+@dataclass(frozen=True)
+class StepRows:
+    """The numbers of one step's SOCP in theta (npar) and tau.
+
+    SOC rows r (objective plant x frequency): ||V_r theta + v_r|| <= tau + L_r theta + l_r
+    (V: (R, 6, npar), v: (R, 6), L: (R, npar), l: (R,));
+    certificate rows q (every plant x frequency): S_q theta + s_q >= delta;
+    trust region: |theta - center| <= radius (elementwise).
+    """
+
+    V: np.ndarray
+    v: np.ndarray
+    L: np.ndarray
+    l: np.ndarray
+    S: np.ndarray
+    s: np.ndarray
+    center: np.ndarray
+    radius: np.ndarray
+    delta: float
 
 
 class ConvexConcaveProblem:
@@ -91,50 +114,63 @@ class ConvexConcaveProblem:
         self.cV = cV.reshape(R, 3)
         self.R, self.K, self.P = R, K, P
 
-        self.theta = cp.Variable(npar)
-        self.tau = cp.Variable()
-        self.pV = cp.Parameter((6 * R, npar))
-        self.pv = cp.Parameter(6 * R)
-        self.pL = cp.Parameter((R, npar))
-        self.pl = cp.Parameter(R)
-        self.pS = cp.Parameter((P * K, npar))        # certificate rows, all plants
-        self.ps = cp.Parameter(P * K)
-        self.pc = cp.Parameter(npar)
-        self.prho = cp.Parameter(npar, nonneg=True)
-        X = cp.reshape(self.pV @ self.theta + self.pv, (R, 6), order="C")
-        cons = [cp.SOC(self.tau + self.pL @ self.theta + self.pl, X, axis=1),
-                self.pS @ self.theta + self.ps >= delta,
-                cp.abs(self.theta - self.pc) <= self.prho]
-        self.problem = cp.Problem(cp.Minimize(self.tau), cons)
+        self.npar, self.delta = npar, delta
+        self._full = None
 
-    def step(self, theta_c, gamma_c, rho):
-        """theta, tau = step(theta_c, gamma_c, rho): one SOCP solve."""
+    def _full_problem(self):
+        """The DPP problem on every row (built on first use)."""
+        if self._full is None:
+            R, npar, PK = self.R, self.npar, self.P * self.K
+            theta, tau = cp.Variable(npar), cp.Variable()
+            pV, pv = cp.Parameter((6 * R, npar)), cp.Parameter(6 * R)
+            pL, pl = cp.Parameter((R, npar)), cp.Parameter(R)
+            pS, ps = cp.Parameter((PK, npar)), cp.Parameter(PK)      # certificate rows, all plants
+            pc, prho = cp.Parameter(npar), cp.Parameter(npar, nonneg=True)
+            X = cp.reshape(pV @ theta + pv, (R, 6), order="C")
+            cons = [cp.SOC(tau + pL @ theta + pl, X, axis=1),
+                    pS @ theta + ps >= self.delta,
+                    cp.abs(theta - pc) <= prho]
+            self._full = (cp.Problem(cp.Minimize(tau), cons), theta, tau, (pV, pv, pL, pl, pS, ps, pc, prho))
+        return self._full
+
+    def step_rows(self, theta_c, gamma_c, rho):
+        """rows = step_rows(theta_c, gamma_c, rho): the numbers of the step's SOCP (:class:`StepRows`)."""
         Psi_c = self.cPsi + self.dPsi @ theta_c                 # (P, K)
         a = np.abs(Psi_c)
         u = np.conj(Psi_c) / a ** 2                             # l/|Psi_c| = Re(u Psi)
         Lrow = np.real(u[:, :, None] * self.dPsi)               # (P, K, npar)
         lrow = np.real(u * self.cPsi)
-        self.pS.value = Lrow.reshape(-1, Lrow.shape[-1])
-        self.ps.value = lrow.reshape(-1)
         ao = a[self.obj].reshape(-1)                            # (R,)
-        self.pL.value = gamma_c * Lrow[self.obj].reshape(self.R, -1)
-        self.pl.value = gamma_c * lrow[self.obj].reshape(-1)
         dV = self.dV / ao[:, None, None]
         cV = self.cV / ao[:, None]
         V6 = np.concatenate([dV.real, dV.imag], axis=1)         # (R, 6, npar)
         c6 = np.concatenate([cV.real, cV.imag], axis=1)
-        self.pV.value = V6.reshape(6 * self.R, -1)
-        self.pv.value = c6.reshape(-1)
-        self.pc.value = theta_c
-        self.prho.value = rho * (np.abs(theta_c) + 1.0)
+        return StepRows(V=V6, v=c6, L=gamma_c * Lrow[self.obj].reshape(self.R, -1),
+                        l=gamma_c * lrow[self.obj].reshape(-1),
+                        S=Lrow.reshape(-1, Lrow.shape[-1]), s=lrow.reshape(-1),
+                        center=np.array(theta_c, float), radius=rho * (np.abs(theta_c) + 1.0),
+                        delta=self.delta)
+
+    def solve_full(self, rows):
+        """theta, tau = solve_full(rows): the SOCP on every row (None, inf when the solver fails)."""
+        problem, theta, tau, (pV, pv, pL, pl, pS, ps, pc, prho) = self._full_problem()
+        pV.value = rows.V.reshape(6 * self.R, -1)
+        pv.value = rows.v.reshape(-1)
+        pL.value, pl.value = rows.L, rows.l
+        pS.value, ps.value = rows.S, rows.s
+        pc.value, prho.value = rows.center, rows.radius
         try:
             # an optimal_inaccurate step is accepted only by the exact re-evaluation that follows
-            solve_conic(self.problem)
+            solve_conic(problem)
         except cp.error.SolverError:
             return None, np.inf
-        if self.theta.value is None or self.problem.status not in ("optimal", "optimal_inaccurate"):
+        if theta.value is None or problem.status not in ("optimal", "optimal_inaccurate"):
             return None, np.inf
-        return np.array(self.theta.value), float(self.tau.value)
+        return np.array(theta.value), float(tau.value)
+
+    def step(self, theta_c, gamma_c, rho):
+        """theta, tau = step(theta_c, gamma_c, rho): one SOCP solve."""
+        return self.solve_full(self.step_rows(theta_c, gamma_c, rho))
 
 
 def convex_concave(theta0, struct, w0, plants, fd, max_iter=40, rho=0.5, tol=1e-4):
