@@ -28,6 +28,12 @@ and the same number of RHP zeros (none): the closed loop stays stable (the
 certificate holds on the grid; stability is re-checked from eigenvalues after
 every step and a step is shortened if a grid gap let a pole slip).
 
+The SOCP has npar + 1 <= 8 variables but hundreds of cones and thousands of
+certificate rows, of which a handful are active at its optimum; each step is
+solved by constraint generation on a few of them
+(:mod:`synth.fixed.active_set`), the full problem being solved only when that
+does not close.
+
 References
 ----------
 A. Karimi, C. Kammer, "A data-driven approach to robust control of
@@ -47,6 +53,7 @@ import cvxpy as cp
 import numpy as np
 
 from synth.conic import solve_conic
+from synth.fixed.active_set import solve_active_set
 from synth.fixed.core import grid_objective
 from synth.fixed.seeds import closed_loop_abscissas
 
@@ -60,7 +67,8 @@ class StepRows:
     SOC rows r (objective plant x frequency): ||V_r theta + v_r|| <= tau + L_r theta + l_r
     (V: (R, 6, npar), v: (R, 6), L: (R, npar), l: (R,));
     certificate rows q (every plant x frequency): S_q theta + s_q >= delta;
-    trust region: |theta - center| <= radius (elementwise).
+    trust region: |theta - center| <= radius (elementwise).  Rows run plant by plant,
+    each over the ``n_freq`` grid frequencies in increasing order.
     """
 
     V: np.ndarray
@@ -72,6 +80,7 @@ class StepRows:
     center: np.ndarray
     radius: np.ndarray
     delta: float
+    n_freq: int
 
 
 class ConvexConcaveProblem:
@@ -149,7 +158,7 @@ class ConvexConcaveProblem:
                         l=gamma_c * lrow[self.obj].reshape(-1),
                         S=Lrow.reshape(-1, Lrow.shape[-1]), s=lrow.reshape(-1),
                         center=np.array(theta_c, float), radius=rho * (np.abs(theta_c) + 1.0),
-                        delta=self.delta)
+                        delta=self.delta, n_freq=self.K)
 
     def solve_full(self, rows):
         """theta, tau = solve_full(rows): the SOCP on every row (None, inf when the solver fails)."""
@@ -169,8 +178,14 @@ class ConvexConcaveProblem:
         return np.array(theta.value), float(tau.value)
 
     def step(self, theta_c, gamma_c, rho):
-        """theta, tau = step(theta_c, gamma_c, rho): one SOCP solve."""
-        return self.solve_full(self.step_rows(theta_c, gamma_c, rho))
+        """theta, tau = step(theta_c, gamma_c, rho): the step's SOCP, by constraint generation.
+
+        :func:`synth.fixed.active_set.solve_active_set` on the rows of
+        :meth:`step_rows`, with :meth:`solve_full` as its fallback; ``self.last_info``
+        records how the step was solved.
+        """
+        theta, tau, self.last_info = solve_active_set(self.step_rows(theta_c, gamma_c, rho), self.solve_full)
+        return theta, tau
 
 
 def convex_concave(theta0, struct, w0, plants, fd, max_iter=40, rho=0.5, tol=1e-4):
