@@ -47,7 +47,8 @@ import numpy as np
 
 from synth.conic import solve_conic
 
-__all__ = ["solve_active_set", "row_violations", "feasibility_tolerance", "ActiveSetInfo", "SIZES"]
+__all__ = ["solve_active_set", "StepSOCP", "row_violations", "feasibility_tolerance", "ActiveSetInfo",
+           "SIZES"]
 
 #: Sizes of the reduced problems (cones, and separately certificate rows).
 SIZES = (8, 16, 32, 64, 128)
@@ -68,13 +69,15 @@ class ActiveSetInfo:
     """How a step was solved: ``rounds`` reduced solves, final subset sizes ``cones`` and
     ``certificates``, ``fallback`` True when the full problem was solved instead, and
     ``violation``: the largest row violation of the full problem at the returned point
-    in units of that row's acceptance tolerance (<= 1 unless ``fallback``)."""
+    in units of that row's acceptance tolerance (<= 1 unless ``fallback``), and
+    ``status``: cvxpy's status of the last reduced solve (None after a fallback)."""
 
     rounds: int
     cones: int
     certificates: int
     fallback: bool
     violation: float
+    status: str = None
 
 
 def row_violations(rows, theta, tau):
@@ -104,11 +107,16 @@ def feasibility_tolerance(rows, theta, tau, tol_feas=None):
     return eps_soc, eps_cert
 
 
-class _Reduced:
+class StepSOCP:
     """The step's SOCP on ``r`` cones and ``q`` certificate rows (DPP, compiled on first solve).
 
-    Written in the trust-region coordinates d = (theta - center)/radius, |d| <= 1: the
-    same problem, with every variable of order one whatever the scale of theta.
+    ``theta, tau = StepSOCP(npar, r, q).solve(rows, cones, certs)`` solves it on the
+    cones ``cones`` and certificate rows ``certs`` of ``rows`` (at most r and q of them;
+    the rest padded, module docstring) and the trust region.  Written in the
+    trust-region coordinates d = (theta - center)/radius, |d| <= 1: the same problem,
+    with every variable of order one whatever the scale of theta (the coefficients of
+    a high-gain controller reach 1e6 in the scaled variable of :mod:`synth.fixed.core`,
+    and Clarabel's residuals are relative to ||x||).
     """
 
     def __init__(self, npar, r, q):
@@ -128,6 +136,9 @@ class _Reduced:
     def solve(self, rows, cones, certs):
         import cvxpy as cp
 
+        if not 1 <= len(cones) <= self.r or len(certs) > self.q:
+            raise ValueError(f"StepSOCP: expected 1 to {self.r} cones and at most {self.q} certificate rows "
+                             f"but found {len(cones)} and {len(certs)}")
         ic = np.concatenate([cones, np.full(self.r - len(cones), cones[0])]).astype(int)
         c, rad = rows.center, rows.radius
         npar = c.size
@@ -162,7 +173,7 @@ def _reduced(npar, r, q):
         cache = _local.problems = {}
     key = (npar, r, q)
     if key not in cache:
-        cache[key] = _Reduced(npar, r, q)
+        cache[key] = StepSOCP(npar, r, q)
     return cache[key]
 
 
@@ -219,7 +230,8 @@ def solve_active_set(rows, full_solve, first=16, add=16, max_rounds=MAX_ROUNDS):
         r, q = _size(len(cones)), _size(max(len(certs), 1))
         if r is None or q is None:
             break
-        theta, tau = _reduced(npar, r, q).solve(rows, cones, certs)
+        p = _reduced(npar, r, q)
+        theta, tau = p.solve(rows, cones, certs)
         if theta is None:
             break
         soc, cert, box = row_violations(rows, theta, tau)
@@ -228,7 +240,7 @@ def solve_active_set(rows, full_solve, first=16, add=16, max_rounds=MAX_ROUNDS):
         new_certs = _most_violated(cert / eps_cert, K, certs, add)
         if not new_cones and not new_certs:
             return theta, tau, ActiveSetInfo(k, len(cones), len(certs), False,
-                                             _relative(rows, theta, tau))
+                                             _relative(rows, theta, tau), p.problem.status)
         cones += new_cones
         certs += new_certs
     theta, tau = full_solve(rows)

@@ -49,11 +49,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cvxpy as cp
 import numpy as np
 
-from synth.conic import solve_conic
-from synth.fixed.active_set import solve_active_set
+from synth.fixed.active_set import StepSOCP, solve_active_set
 from synth.fixed.core import grid_objective
 from synth.fixed.seeds import closed_loop_abscissas
 
@@ -84,7 +82,7 @@ class StepRows:
 
 
 class ConvexConcaveProblem:
-    """The parametrised SOCP of one convex-concave step, compiled once per grid (DPP)."""
+    """The SOCP of one convex-concave step on a frequency grid: its numbers (:meth:`step_rows`) and solves."""
 
     def __init__(self, struct, w0, plants, fd, delta=1e-3):
         self.struct, self.w0, self.plants, self.fd = struct, w0, plants, fd
@@ -122,25 +120,8 @@ class ConvexConcaveProblem:
         self.dV = dV.reshape(R, 3, npar)
         self.cV = cV.reshape(R, 3)
         self.R, self.K, self.P = R, K, P
-
         self.npar, self.delta = npar, delta
         self._full = None
-
-    def _full_problem(self):
-        """The DPP problem on every row (built on first use)."""
-        if self._full is None:
-            R, npar, PK = self.R, self.npar, self.P * self.K
-            theta, tau = cp.Variable(npar), cp.Variable()
-            pV, pv = cp.Parameter((6 * R, npar)), cp.Parameter(6 * R)
-            pL, pl = cp.Parameter((R, npar)), cp.Parameter(R)
-            pS, ps = cp.Parameter((PK, npar)), cp.Parameter(PK)      # certificate rows, all plants
-            pc, prho = cp.Parameter(npar), cp.Parameter(npar, nonneg=True)
-            X = cp.reshape(pV @ theta + pv, (R, 6), order="C")
-            cons = [cp.SOC(tau + pL @ theta + pl, X, axis=1),
-                    pS @ theta + ps >= self.delta,
-                    cp.abs(theta - pc) <= prho]
-            self._full = (cp.Problem(cp.Minimize(tau), cons), theta, tau, (pV, pv, pL, pl, pS, ps, pc, prho))
-        return self._full
 
     def step_rows(self, theta_c, gamma_c, rho):
         """rows = step_rows(theta_c, gamma_c, rho): the numbers of the step's SOCP (:class:`StepRows`)."""
@@ -161,21 +142,15 @@ class ConvexConcaveProblem:
                         delta=self.delta, n_freq=self.K)
 
     def solve_full(self, rows):
-        """theta, tau = solve_full(rows): the SOCP on every row (None, inf when the solver fails)."""
-        problem, theta, tau, (pV, pv, pL, pl, pS, ps, pc, prho) = self._full_problem()
-        pV.value = rows.V.reshape(6 * self.R, -1)
-        pv.value = rows.v.reshape(-1)
-        pL.value, pl.value = rows.L, rows.l
-        pS.value, ps.value = rows.S, rows.s
-        pc.value, prho.value = rows.center, rows.radius
-        try:
-            # an optimal_inaccurate step is accepted only by the exact re-evaluation that follows
-            solve_conic(problem)
-        except cp.error.SolverError:
-            return None, np.inf
-        if theta.value is None or problem.status not in ("optimal", "optimal_inaccurate"):
-            return None, np.inf
-        return np.array(theta.value), float(tau.value)
+        """theta, tau = solve_full(rows): the SOCP on every row (None, inf when the solver fails).
+
+        :class:`synth.fixed.active_set.StepSOCP` on all cones and certificate rows,
+        built on first use.  An optimal_inaccurate solution is returned like an optimal
+        one: a step is accepted only by the exact re-evaluation that follows.
+        """
+        if self._full is None:
+            self._full = StepSOCP(self.npar, self.R, self.P * self.K)
+        return self._full.solve(rows, np.arange(self.R), np.arange(self.P * self.K))
 
     def step(self, theta_c, gamma_c, rho):
         """theta, tau = step(theta_c, gamma_c, rho): the step's SOCP, by constraint generation.
