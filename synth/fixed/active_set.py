@@ -4,36 +4,44 @@ The step's SOCP has only npar + 1 <= 8 variables (theta, tau) but one second-ord
 cone per objective plant and grid frequency (hundreds) and one certificate row per
 plant and frequency (thousands); at its optimum only a handful of them are active.
 ``theta, tau, info = solve_active_set(rows, full_solve)`` solves it by constraint
-generation:
+generation (an exchange method for the discretised semi-infinite program):
 
-1. solve the SOCP on a subset of its rows (the trust region always in it): the cones
+1. solve the SOCP on a subset of its rows, the trust region always in it: the cones
    with the largest ratio |v|/|Psi_c| at theta_c and the certificate rows with the
-   smallest worst-case margin over the trust-region box;
+   smallest worst-case margin over the trust-region box (the peaks over frequency of
+   each plant first);
 2. evaluate every row of the full problem at that solution; if none is violated by
-   more than the full solve itself may leave (below), stop: the subset's feasible set
+   more than its acceptance tolerance (below), stop: the subset's feasible set
    contains the full one, so a solution of the reduced problem that satisfies every
    row of the full problem is the full problem's optimum, to the solver's accuracy;
-3. else add the violated rows, the most violated first, and resolve.
+3. else add violated rows, the peaks of the violation over frequency first, each
+   group the most violated first, and resolve.
 
-If the loop does not close within a few rounds, or a reduced problem outgrows the
+If the loop does not close within ``MAX_ROUNDS`` rounds, or a subset outgrows the
 largest size, ``full_solve(rows)`` solves the step on every row.
 
-Tolerance.  Clarabel calls a point primal feasible when the residual of the conic
-constraints, ``A x + s - b`` (unscaled, 2-norm), is at most ``tol_feas`` times
-``max(1, ||b|| + ||x|| + ||s||)``; a row violated by less than that, on the full
-problem's data, is one the full solve could leave violated too.  That bound, on the
-full problem's ``b`` and slacks at the candidate, is the acceptance tolerance.
+Tolerance.  Clarabel stops when the residuals relative to the problem's size are
+below ``tol_feas`` (1e-8); a row whose violation is below ``tol_feas`` times the
+size of its own terms at the point (:func:`feasibility_tolerance`) is violated by
+no more than rounding at the solver's relative accuracy.  This is stricter than
+Clarabel's whole-problem criterion (relative to the norms of every row and of theta
+together, which for a high-gain controller would accept violations of 1e-2) and the
+full solve's own solutions meet it on nearly every step.
 
-The reduced problems are DPP-parametrised cvxpy problems of fixed sizes (cones and
-certificate rows in steps of powers of two), built once per thread and reused for
-every step and grid; a subset smaller than its size is padded by repeating its first
-cone (which changes no optimum) and with certificate rows 0 theta + 1 >= 0 (never
-active).  The one Clarabel call is :func:`synth.conic.solve_conic`.
+Both the reduced and the full problem are :class:`StepSOCP`: DPP-parametrised cvxpy
+problems in the trust-region coordinates d = (theta - center)/radius.  The reduced
+ones have fixed sizes (cones and certificate rows in powers of two, ``SIZES``), are
+built once per thread and reused for every step and grid; a subset smaller than its
+size is padded by repeating its first cone (which changes no optimum) and with
+certificate rows 0 d + 1 >= 0 (never active).  The one Clarabel call is
+:func:`synth.conic.solve_conic`.
 
 References
 ----------
-G. B. Dantzig, P. Wolfe, "Decomposition principle for linear programs", Oper. Res. 8
-(1960) 101-111 (constraint generation: solve a relaxation, add violated rows).
+J. E. Kelley, "The cutting-plane method for solving convex programs", J. SIAM 8
+(1960) 703-712.
+R. Hettich, K. O. Kortanek, "Semi-infinite programming: theory, methods, and
+applications", SIAM Review 35 (1993) 380-429 (exchange methods).
 P. J. Goulart, Y. Chen, "Clarabel: an interior-point solver for conic programs with
 quadratic objectives", arXiv:2405.12762, 2024 (termination criteria).
 """
@@ -234,7 +242,7 @@ def solve_active_set(rows, full_solve, first=16, add=16, max_rounds=MAX_ROUNDS):
         theta, tau = p.solve(rows, cones, certs)
         if theta is None:
             break
-        soc, cert, box = row_violations(rows, theta, tau)
+        soc, cert, _ = row_violations(rows, theta, tau)
         eps_soc, eps_cert = feasibility_tolerance(rows, theta, tau)
         new_cones = _most_violated(soc / eps_soc, K, cones, add)
         new_certs = _most_violated(cert / eps_cert, K, certs, add)
