@@ -122,6 +122,7 @@ class ConvexConcaveProblem:
         self.R, self.K, self.P = R, K, P
         self.npar, self.delta = npar, delta
         self._full = None
+        self.last_info = None
 
     def step_rows(self, theta_c, gamma_c, rho):
         """rows = step_rows(theta_c, gamma_c, rho): the numbers of the step's SOCP (:class:`StepRows`)."""
