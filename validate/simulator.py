@@ -747,14 +747,15 @@ class ClosedLoopSimulator:
         key = (n_rec, record_every, n_batch, parallel)
         fn = self._cache.get(key)
         if fn is None:
-            single = self._trajectory_function(n_rec, record_every)
+            compiled = ("compiled", n_rec, record_every)
             if self.jit and n_batch * n_rec * record_every * self.substeps > VM_MAX_STEPS:
                 # one trajectory compiled, and a batch maps that compiled code: one compilation per
                 # controller and horizon, whatever the batch sizes (the same numbers as a compiled map)
-                compiled = ("compiled", n_rec, record_every)
                 if compiled not in self._cache:
-                    self._cache[compiled] = _compile(single)
+                    self._cache[compiled] = _compile(self._trajectory_function(n_rec, record_every))
                 single = self._cache[compiled]
+            else:
+                single = self._trajectory_function(n_rec, record_every)
             fn = single.map(n_batch, parallel) if n_batch > 1 else single
             self._cache[key] = fn
         return fn

@@ -381,9 +381,10 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
                         lambda: (ticks() - start, n_assess * per_job), unit="controller-case checks")
         # longest jobs first, so that none of them starts last: the sampled loop's front (it needs
         # only the controllers known now), both physical limits of each case (a few cases a job, so
-        # that one process builds the optimal-control problems for them), the searches (highest order first), the RH-inf assessments (their fast
-        # modes make the recoverable-tilt simulations long); each search's own jobs when it is
-        # done; the many short assessments (printed and reduced controllers) last
+        # that one process builds the optimal-control problems for them), the searches (highest
+        # order first), the RH-inf assessments (their fast modes make the recoverable-tilt
+        # simulations long); each search's own jobs when it is done; the many short assessments
+        # (printed and reduced controllers) last
         from validate.report.front import front_markers, front_section
         front_job = pool.submit(front_section, parameter_set,
                                 tuple((k.key, k.ss) for k in controllers if k.origin in ("paper", "reduced")))
