@@ -29,7 +29,12 @@ about 6 during the runs; one BLAS thread, OPENBLAS_NUM_THREADS=1):
   after the pipeline (claims, recommendation, report and figures of every
   case), which now has its own progress lines; then t_0 = 45.2 s,
   t_200 = 757 s wall (12.6 min), 772 s CPU, 3.6 s wall and 3.7 s CPU per
-  added load case, load average 2-5, longest silence 10.0 s.
+  added load case, load average 2-5, longest silence 10.0 s;
+* then (each convex-concave step by constraint generation, synth.fixed.active_set;
+  the cheaper load-box search; both physical limits of up to 8 cases in one
+  job): N = 200: t_0 = 11.3 s, t_200 = 355 s wall (5.9 min), 691 s CPU,
+  1.7 s wall and 3.4 s CPU per added load case, load average about 2 (this
+  run alone), longest silence 10.0 s.
 """
 
 import os
