@@ -20,6 +20,8 @@ duality gap <= tol_gap (1e-8, absolute or relative) and relative residuals <= to
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import clarabel
 import numpy as np
 import pytest
@@ -33,7 +35,7 @@ from synth.fixed.core import design_plant_set, frequency_data, grid_objective, m
 from synth.fixed.seeds import stabilising_seeds
 from synth.weights import default_weights
 
-SMALL = "tests/data/small_vehicle.toml"
+SMALL = str(Path(__file__).parent / "data" / "small_vehicle.toml")
 CLARABEL = clarabel.DefaultSettings()
 
 
