@@ -162,8 +162,8 @@ class VehicleLagrangian:
         ad, dd = s.alpha.diff(t), s.delta.diff(t)
         add, ddd = ad.diff(t), dd.diff(t)
         # The equations are linear in the accelerations: sympy's linear solver, then one fraction
-        # each (sympy.together).  That is sympy.simplify's result, term for term (tested), at a
-        # fiftieth of its cost; the simulator and the linearisation evaluate these very expressions.
+        # each (sympy.together).  That is sympy.solve + sympy.simplify's result, term for term
+        # (tested), in 0.15 s instead of 1.2 s; the simulator evaluates these very expressions.
         (sol,) = sp.linsolve(list(eqs), [add, ddd])
         x1, x2, x3 = sp.symbols("alpha alpha_dot delta_dot", real=True)
         u, tau = sp.symbols("U tau_d", real=True)

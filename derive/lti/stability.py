@@ -51,7 +51,7 @@ def stability_tolerance(A):
         return 1e-9
     if A.ndim == 2 and np.isfinite(A).all():
         # LAPACK's xGEBAL (job 'S'), as scipy.linalg.matrix_balance(A, permute=False) calls it,
-        # without that wrapper's checks and batching: the same balanced matrix, a fifth of the cost
+        # without that wrapper's checks and batching: the same balanced matrix, a third of the cost
         Ab = _gebal(A, scale=1, permute=0)[0]
     else:
         Ab = sla.matrix_balance(A, permute=False)[0]

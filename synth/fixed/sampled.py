@@ -68,9 +68,8 @@ import scipy.signal
 from derive.checks import positive_number
 from derive.errors import InfeasibleError, InputError
 
-from derive.lti import closed_loop_matrix, closed_loop_system, disk_margin, freqresp, hinf_norm, is_stable
-from derive.lti import classify_poles
-from derive.lti import tustin_constant
+from derive.lti import (classify_poles, closed_loop_matrix, closed_loop_system, disk_margin, freqresp, hinf_norm,
+                        is_stable, tustin_constant)
 from derive.lti.threads import single_blas_thread
 
 from derive.loadbox import load_box_of
