@@ -10,12 +10,12 @@ duality gap <= tol_gap (1e-8, absolute or relative) and relative residuals <= to
   (:func:`synth.fixed.active_set.feasibility_tolerance`), so tau* <= tau_reduced +
   max eps_r; the full solve is within its own gap of tau*.  Bound:
   2 (max eps_r + tol_gap max(1, |tau|)), eps_r scaled to the tolerance in force.
-* theta, in trust-region units (theta - center)/radius: a point whose value is within
-  tol of the optimum of a problem with quadratic growth is within sqrt(tol) of the
-  minimiser, so |theta_reduced - theta_full|/radius <= sqrt(tol_gap) (1e-4).  This needs
-  a unique minimiser: random instances, and the first steps from a seed (late steps of
-  a search can have a flat optimal face, where the two solves may return different
-  points of the same value).
+* theta: with the bound on tau, the reduced point is a point of the full problem's
+  feasible set (to the rows' tolerances) at its optimal value, i.e. an optimal point of
+  the full problem: that is the guarantee.  The minimisers themselves are not compared:
+  nothing bounds the growth of the objective around the optimum (a random instance with
+  a nearly flat optimal face has the two points 2e-4 trust radii apart at the same value,
+  seed 4294967295, npar 3, one objective plant, 20 frequencies, rho 0.05).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from pathlib import Path
 import clarabel
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 from derive import linear_plant, load_parameters
 from synth.fixed.active_set import (SIZES, StepSOCP, feasibility_tolerance, row_violations,
@@ -76,8 +76,6 @@ def _check_same_optimum(rows, theta_f, tau_f, status_f, theta_a, tau_a, status_a
     eps_soc_a, eps_cert_a = feasibility_tolerance(rows, theta_a, tau_a, tol_feas=tol_feas)
     assert np.all(soc <= eps_soc_a) and np.all(cert <= eps_cert_a)
     assert np.all(box <= tol_feas * (1.0 + np.abs(rows.center) + rows.radius))
-    dth = np.max(np.abs(theta_a - theta_f) / rows.radius)
-    assert dth <= np.sqrt(tol_gap), dth
 
 
 def _random_rows(rng, npar, n_obj, n_plants, K, rho, gamma=2.0):
@@ -98,6 +96,7 @@ def _random_rows(rng, npar, n_obj, n_plants, K, rho, gamma=2.0):
 @settings(max_examples=20, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.sampled_from([3, 5, 7]), st.integers(1, 3),
        st.integers(20, 80), st.sampled_from([0.05, 0.5, 4.0]))
+@example(4_294_967_295, 3, 1, 20, 0.05)      # a nearly flat optimal face (module docstring)
 def test_reduced_step_gives_the_full_optimum_on_random_instances(seed, npar, n_obj, K, rho):
     rows = _random_rows(np.random.default_rng(seed), npar, n_obj, 6, K, rho)
     theta_f, tau_f, status_f = _full(rows)
