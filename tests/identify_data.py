@@ -7,7 +7,9 @@ and logged after saturation, an input delay (the previous U stays on for the del
 sample), a tilt sensor with 0.05 deg rms white noise and a constant bias, and an incremental
 encoder (2048 counts per revolution) whose count difference over a sample gives delta_dot.
 The balancing experiment runs under an LQR state feedback on the measured signals with a
-PRBS excitation added to its voltage.
+PRBS excitation added to its voltage; :func:`sil_balancing_log` runs it instead under the exported
+C controller itself, compiled for the host (software in the loop), as the sketch's logging mode
+does on the board.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import numpy as np
 
 from derive.casadi_model import rk4_hold_function
 from derive.linearize import linear_plant
+from validate.simulator import BOARD_SENSOR
 
 TS = 0.01
 SUB = 10
@@ -118,6 +121,36 @@ def balancing_log(vehicle, rng, duration=20.0, delay=0.002, bias_deg=0.3, level=
     if with_delta_dot:
         log["delta_dot"] = _encoder(delta)
     return log
+
+
+def sil_balancing_log(vehicle, step, rng, duration=20.0, delay=0.002, bias_deg=0.3, level=2.0):
+    """A balancing log with the exported C in the loop, as ``docs/arduino`` logs it in ``LOG=2``.
+
+    ``step`` is the C's ``flywheel_bike_step`` (tilt in rad -> saturated V, float32), called once
+    per sample on the measured tilt; as in the sketch's ``log_sample``, the PRBS is added to its
+    output, the sum limited to +-U_max and driven through the 8-bit PWM (255 steps of U_max, the
+    sketch's ``motor``), and that applied voltage is what the log's ``u`` holds and what the plant
+    receives ``delay`` s after the sample instant.  The tilt sensor and the PWM are
+    :data:`validate.simulator.BOARD_SENSOR`'s (0.05 deg rms, the accelerometer's quantum, 255
+    steps of U_max), the tilt with ``bias_deg`` added; delta_dot is the encoder's.
+    """
+    n = int(round(duration / TS)) + 1
+    exc = _prbs(rng, n, level, 5, 40)
+    p = ca.DM(vehicle.vector())
+    x = np.array([math.radians(1.0), 0.0, 0.0])
+    alpha = np.zeros(n)
+    u = np.zeros(n)
+    delta = np.zeros(n)
+    noise = rng.normal(0.0, math.radians(NOISE_DEG), n)
+    for i in range(n):
+        alpha[i] = BOARD_SENSOR.measure(x[0], math.radians(bias_deg) + noise[i])
+        v = float(np.float32(step(float(np.float32(alpha[i])))) + np.float32(exc[i]))
+        u[i] = BOARD_SENSOR.actuate(v, vehicle.U_max)
+        if i == n - 1:
+            break
+        x, inc = _integrate(x, u[i - 1] if i else u[0], u[i], p, delay, False)
+        delta[i + 1] = delta[i] + inc
+    return {"t": np.arange(n) * TS, "u": u, "alpha": alpha, "delta_dot": _encoder(delta)}
 
 
 def hanging_log(vehicle, rng, duration=20.0, bias_deg=-0.2, swing_deg=40.0, with_delta_dot=True):

@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import ctypes
 import json
 import math
 import re
-import shutil
 import subprocess
 
 import control as ct
@@ -25,9 +23,10 @@ from validate import deploy
 from validate.deploy import codegen
 from validate.cli import main
 
+import host_c
 
 TS = 0.01  # s, paper section 4.3
-CC = shutil.which("gcc") or shutil.which("cc")
+CC = host_c.CC
 
 
 @pytest.fixture(scope="module")
@@ -43,20 +42,8 @@ def ncfmr2():
 
 def _compile(tmp_path, real, name="ctrl"):
     """Generate, compile (C99, pedantic, warnings as errors) and load the controller as a shared library."""
-    assert CC is not None, "the test suite needs a C compiler (gcc or cc)"
-    out = tmp_path / name
-    h, c = codegen.write_c(codegen.generate_c(real, "test"), out)
-    lib_path = out / "libflywheel_bike.so"
-    subprocess.run([CC, "-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-O2", "-ffp-contract=off",
-                    "-shared", "-fPIC", "-o", str(lib_path), str(c), "-lm"], check=True,
-                   capture_output=True, text=True)
-    lib = ctypes.CDLL(str(lib_path))
-    lib.flywheel_bike_step.restype = ctypes.c_float
-    lib.flywheel_bike_step.argtypes = [ctypes.c_float]
-    lib.flywheel_bike_init.restype = None
-    lib.flywheel_bike_reset.restype = None
-    lib.flywheel_bike_init()
-    return lib
+    h, c = codegen.write_c(codegen.generate_c(real, "test"), tmp_path / name)
+    return host_c.load_controller(c)
 
 
 def _run_c(lib, tilt):
@@ -352,7 +339,7 @@ def test_generated_files_are_self_contained_c99(tmp_path, ncfmr2):
                                      'printf("%.9g\\n",(double)flywheel_bike_step(0.001f));return 0;}\n')
     h, c = codegen.write_c(code, tmp_path)
     exe = tmp_path / "prog"
-    subprocess.run([CC, "-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-o", str(exe),
+    subprocess.run([CC, *host_c.CFLAGS, "-o", str(exe),
                     str(tmp_path / "main.c"), str(c), "-lm"], check=True, capture_output=True)
     out = float(subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout)
     expected, _ = deploy.simulate_float32(real, [0.001])

@@ -287,3 +287,35 @@ def test_round_trip_run_on_identified_file_stable_on_true_vehicle(identified, be
     else:
         cl = ct.feedback(ct.series(K, G), 1)
     assert is_stable(cl.A, cl.dt or 0)
+
+
+@pytest.mark.slow
+def test_balancing_log_from_the_exported_c_in_the_loop(bench, tmp_path, capsys):
+    """Software in the loop: a controller designed and exported for the true vehicle (order 2,
+    Ts = 10 ms, 2 ms computation delay), its generated C compiled for the host, balances the
+    vehicle with the sketch's LOG=2 excitation (a +-2 V PRBS on its output, then +-U_max and the
+    8-bit PWM).  Identified from that log with the clamped and hanging ones, every free parameter
+    and combination is within 2 % of the truth and inside its 95 % interval."""
+    import host_c
+
+    truth = bench["truth"]
+    K, ctrl = tmp_path / "K.json", tmp_path / "controller"
+    common = ["--params", str(TRUTH_FILE), "--ts", str(identify_data.TS), "--compute-delay", "0.002"]
+    assert main(["synth", "--method", "fixed", "--order", "2", *common, "--out", str(K)]) == 0
+    assert main(["export", "--controller", str(K), *common, "--out", str(ctrl)]) == 0
+    capsys.readouterr()
+    lib = host_c.load_controller(ctrl / "flywheel_bike_controller.c")
+    log = identify_data.sil_balancing_log(truth, lib.flywheel_bike_step, np.random.default_rng(3))
+    # the C kept the vehicle up through the excitation, and the log holds PWM levels
+    assert np.max(np.abs(log["alpha"])) < math.radians(5.0)
+    levels = log["u"] / (truth.U_max / 255.0)
+    assert np.allclose(levels, np.round(levels), rtol=0, atol=1e-9) and np.max(np.abs(log["u"])) <= truth.U_max
+    sil = identify_data.write_log(tmp_path / "balancing_sil.csv", log)
+    logs = [(k, p) for k, p in bench["logs"] if k != "balancing"] + [("balancing", sil)]
+    assert [k for k, _ in logs] == ["clamped", "hanging", "balancing"]
+    res = identify(bench["guess"], logs, free=FREE)
+    for name in FREE + ("E - I_f", "k T_m/R", "k T_m T_e/R"):
+        e = res.estimate(name)
+        tv = _true_value(name, truth)
+        assert abs(e.value / tv - 1) <= 0.02, (name, e.value, tv)
+        assert e.low <= tv <= e.high, (name, e.low, tv, e.high)
