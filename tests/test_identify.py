@@ -272,6 +272,7 @@ def test_round_trip_run_on_identified_file_stable_on_true_vehicle(identified, be
     from derive import linear_plant
     from derive.controllers import controller_from_dict
     from derive.lti import is_stable
+    from validate.deploy.discretise import sampled_plant
 
     out = tmp_path / "report"
     assert main(["run", "--params", str(identified["out"]), "--out", str(out)]) == 0
@@ -280,8 +281,10 @@ def test_round_trip_run_on_identified_file_stable_on_true_vehicle(identified, be
     K = controller_from_dict(rec["controller"], rec["name"]).ss
     G = linear_plant(bench["truth"]).ss
     if K.dt:
-        loop = ct.c2d(G, K.dt, "zoh")
-        for _ in range(int(rec.get("delay_samples") or 0)):
+        whole, part = divmod(float(rec.get("delay_samples") or 0.0), 1.0)
+        # a fraction of a sample: the delayed ZOH plant; whole samples: python-control's ZOH times z^-1
+        loop = sampled_plant(G, K.dt, part * K.dt) if part else ct.c2d(G, K.dt, "zoh")
+        for _ in range(int(whole)):
             loop = ct.series(ct.ss([[0.0]], [[1.0]], [[1.0]], [[0.0]], K.dt), loop)
         cl = ct.feedback(ct.series(K, loop), 1)
     else:
