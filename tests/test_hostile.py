@@ -302,11 +302,22 @@ def _children(pid):
     return out
 
 
+def _interactive_signals():
+    """In the child before exec: SIGINT at its default, as a terminal's foreground job has it.
+
+    A command started in the background by a non-interactive shell (``cmd &``, nohup) inherits
+    SIGINT ignored, and Python then installs no KeyboardInterrupt handler: such a run keeps
+    running on SIGINT, as Unix programs do.  The suite may itself be started that way.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start_run(tmp_path, wait_for):
     params = _toml(tmp_path / "small.toml")
     err = open(tmp_path / "stderr.txt", "w")
     proc = subprocess.Popen([sys.executable, "-m", "validate.cli", "run", "--params", str(params),
-                             "--out", str(tmp_path / "rep")], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err)
+                             "--out", str(tmp_path / "rep")], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err,
+                            preexec_fn=_interactive_signals)
     deadline = time.monotonic() + 400
     while time.monotonic() < deadline:
         text = (tmp_path / "stderr.txt").read_text()
@@ -337,7 +348,7 @@ def test_signals_stop_every_process(tmp_path, sig, wait_for):
     time.sleep(2.0)
     assert [w for w in workers if _alive(w)] == []                # 2 s later nothing of the run lives
     if sig != signal.SIGKILL:
-        assert exit_time < 2.0
+        assert exit_time < 2.0, (exit_time, rc, (tmp_path / "stderr.txt").read_text()[-1500:])
         assert rc == {signal.SIGINT: 130, signal.SIGTERM: 143}[sig]
         assert not [p.name for p in tmp_path.iterdir() if ".build-" in p.name or ".old-" in p.name]
         assert "Traceback" not in (tmp_path / "stderr.txt").read_text()
