@@ -594,10 +594,6 @@ def certify_sampled(K, ctx, local_search=True, top=4, margins=True):
         if i not in exact:
             s, fs, t, _ = _exact_plant(pts[i], Kd, ctx)
             exact[int(i)] = (s, fs, t)
-    for i in order[:top]:
-        if i not in exact:
-            s, fs, t, _ = _exact_plant(pts[i], Kd, ctx)
-            exact[int(i)] = (s, fs, t)
     s_seen, t_seen = [], []   # (value, name) in a fixed order: load cases, grid, local search
     for i in range(len(pts)):
         s, fs, t = exact.get(i, (float(S[i]), math.nan, float(T[i])))
