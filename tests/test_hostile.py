@@ -305,7 +305,7 @@ def _children(pid):
 def _interactive_signals():
     """In the child before exec: SIGINT at its default, as a terminal's foreground job has it.
 
-    A command started in the background by a non-interactive shell (``cmd &``, nohup) inherits
+    A command started in the background by a non-interactive shell (``cmd &`` in a script) inherits
     SIGINT ignored, and Python then installs no KeyboardInterrupt handler: such a run keeps
     running on SIGINT, as Unix programs do.  The suite may itself be started that way.
     """
