@@ -68,22 +68,32 @@ int main(int argc, char **argv) {
 """
 
 
-@pytest.fixture(scope="module")
-def sketch_binary(tmp_path_factory):
+def _host_sketches(d, stub, main_cpp, builds):
+    """The sketch with ncfmr2's generated C, compiled for the host against the stubbed Arduino API.
+
+    ``builds``: {executable name: extra compiler flags}; returns {name: path}.
+    """
     assert CXX is not None and CC is not None, "the test suite needs gcc and g++"
-    d = tmp_path_factory.mktemp("arduino")
     dc = deploy.discretize(load_controller("paper:ncfmr2").ss, 0.01, "tustin", prewarp=150.0, name="ncfmr2")
     real = deploy.sos_realization(dc, u_max=15.0, anti_windup="conditioning")
     codegen.write_c(codegen.generate_c(real, "paper:ncfmr2"), d)
     shutil.copy(SKETCH, d / "flywheel_bike.ino")
-    (d / "Wire.h").write_text("#pragma once\n#include <stdlib.h>\n" + STUB)  # found by <Wire.h> via -I
-    (d / "main.cpp").write_text(MAIN)
+    (d / "Wire.h").write_text("#pragma once\n#include <stdlib.h>\n" + stub)  # found by <Wire.h> via -I
+    (d / "main.cpp").write_text(main_cpp)
     subprocess.run([CC, "-std=c99", "-Wall", "-Werror", "-c", "-o", str(d / "ctrl.o"),
                     str(d / codegen.SOURCE_NAME)], check=True, capture_output=True)
-    subprocess.run([CXX, "-std=c++11", "-Wall", "-Wno-unused-function", "-Werror", f"-I{d}", "-x", "c++", "-o",
-                    str(d / "sketch"), str(d / "main.cpp"), "-x", "none", str(d / "ctrl.o"), "-lm"],
-                   check=True, capture_output=True, text=True, cwd=d)
-    return d / "sketch"
+    out = {}
+    for name, flags in builds.items():
+        subprocess.run([CXX, "-std=c++11", "-Wall", "-Wno-unused-function", "-Werror", *flags, f"-I{d}", "-x", "c++",
+                        "-o", str(d / name), str(d / "main.cpp"), "-x", "none", str(d / "ctrl.o"), "-lm"],
+                       check=True, capture_output=True, text=True, cwd=d)
+        out[name] = d / name
+    return out
+
+
+@pytest.fixture(scope="module")
+def sketch_binary(tmp_path_factory):
+    return _host_sketches(tmp_path_factory.mktemp("arduino"), STUB, MAIN, {"sketch": ()})["sketch"]
 
 
 @pytest.mark.parametrize("tilt_deg, in1, in2", [(1.0, 1, 0), (-1.0, 0, 1)])
@@ -133,24 +143,9 @@ int main(int argc, char **argv) {
 
 @pytest.fixture(scope="module")
 def logging_sketches(tmp_path_factory):
-    assert CXX is not None and CC is not None, "the test suite needs gcc and g++"
-    d = tmp_path_factory.mktemp("arduino_log")
-    dc = deploy.discretize(load_controller("paper:ncfmr2").ss, 0.01, "tustin", prewarp=150.0, name="ncfmr2")
-    real = deploy.sos_realization(dc, u_max=15.0, anti_windup="conditioning")
-    codegen.write_c(codegen.generate_c(real, "paper:ncfmr2"), d)
-    shutil.copy(SKETCH, d / "flywheel_bike.ino")
-    (d / "Wire.h").write_text("#pragma once\n#include <stdlib.h>\n" + STUB + LOG_STUB)
-    (d / "main.cpp").write_text(LOG_MAIN)
-    subprocess.run([CC, "-std=c99", "-Wall", "-Werror", "-c", "-o", str(d / "ctrl.o"),
-                    str(d / codegen.SOURCE_NAME)], check=True, capture_output=True)
-    out = {}
-    for mode in (1, 2, 3):
-        exe = d / f"sketch_log{mode}"
-        subprocess.run([CXX, "-std=c++11", "-Wall", "-Wno-unused-function", "-Werror", f"-DFLYWHEEL_BIKE_LOG={mode}",
-                        f"-I{d}", "-x", "c++", "-o", str(exe), str(d / "main.cpp"), "-x", "none", str(d / "ctrl.o"),
-                        "-lm"], check=True, capture_output=True, text=True, cwd=d)
-        out[mode] = exe
-    return out
+    builds = {f"sketch_log{mode}": (f"-DFLYWHEEL_BIKE_LOG={mode}",) for mode in (1, 2, 3)}
+    exes = _host_sketches(tmp_path_factory.mktemp("arduino_log"), STUB + LOG_STUB, LOG_MAIN, builds)
+    return {mode: exes[f"sketch_log{mode}"] for mode in (1, 2, 3)}
 
 
 @pytest.mark.parametrize("mode, kind, tilt", [(1, "clamped", 0.0), (2, "balancing", 0.001), (3, "hanging", 3.0)])
