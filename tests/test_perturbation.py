@@ -80,3 +80,49 @@ def test_stability_and_margin_verdicts_of_the_printed_controllers_under_rounding
             if a0.stable:
                 for attr in ("S_inf", "T_inf", "KS_inf", "disk_margin"):
                     assert getattr(a1, attr) == pytest.approx(getattr(a0, attr), rel=1e-6), (name, case, attr)
+
+
+def _perturbed_parameters(ps, seed, rel=1e-14):
+    """The parameter set with every dynamic parameter of every case and of the nominal vehicle
+    moved by a relative ``rel`` (a few ulps): what other BLAS kernels do to the first steps."""
+    import dataclasses
+
+    from derive.params import DYNAMIC_PARAMETER_NAMES
+
+    rng = np.random.default_rng(seed)
+
+    def move(p):
+        return p.replace(**{n: getattr(p, n) * (1 + rel * rng.uniform(-1, 1)) for n in DYNAMIC_PARAMETER_NAMES})
+
+    cases = tuple(dataclasses.replace(c, parameters=move(c.parameters)) for c in ps.cases)
+    return dataclasses.replace(ps, nominal=cases[0].parameters, cases=cases)
+
+
+@pytest.mark.slow
+def test_order1_design_is_the_same_under_rounding_and_keeps_its_stability_margin():
+    # Order 1 has its optimum on the stability boundary of a load-box corner: the design keeps the
+    # stated margin there (synth.fixed.local.STABILITY_MARGIN), so that corner's verdict and norm are
+    # not rounding's, and the polish converges to one KKT point, the same from perturbed inputs.
+    from pathlib import Path
+
+    from synth.cases import fixed_search_all_cases
+    from synth.fixed.core import design_plant_set, make_structure
+    from synth.fixed.local import STABILITY_MARGIN
+    from synth.fixed.search import _w0
+    from synth.fixed.seeds import closed_loop_abscissas
+    from validate.report.tolerances import tolerance_for
+
+    ps = load_parameters(Path(__file__).parent / "data" / "small_vehicle.toml")
+    runs = [fixed_search_all_cases(p, order=1) for p in (ps, _perturbed_parameters(ps, 1))]
+    rtol_design = tolerance_for("controllers/fixed:1/controller/D/0/0")[0]
+    for res in runs:
+        theta = np.array(res.detail("theta"))
+        a = closed_loop_abscissas(theta, make_structure("tf", 1), _w0(ps), design_plant_set(ps))
+        assert np.max(a) <= -STABILITY_MARGIN * (1 - 1e-6)
+        assert res.certified and all(np.isfinite(g) for _, g in res.plant_gammas)
+    (g0, g1) = (r.worst_case_gamma for r in runs)
+    assert g1 == pytest.approx(g0, rel=1e-4)        # the schema's row for certified worst cases
+    for M in ("A", "B", "C", "D"):
+        assert np.allclose(getattr(runs[1].controller, M), getattr(runs[0].controller, M), rtol=rtol_design, atol=0)
+    for (n0, x0), (n1, x1) in zip(runs[0].plant_gammas, runs[1].plant_gammas):
+        assert n0 == n1 and x1 == pytest.approx(x0, rel=rtol_design)

@@ -30,7 +30,18 @@ import scipy.optimize
 from synth.fixed.core import responses
 from synth.fixed.seeds import closed_loop_abscissas
 
-__all__ = ["log_objective_and_gradient", "polish", "controller_pole_radius"]
+__all__ = ["log_objective_and_gradient", "polish", "controller_pole_radius", "STABILITY_MARGIN"]
+
+#: The stability margin every fixed-structure design keeps on every design plant (the load cases and
+#: the load-box samples): closed-loop spectral abscissa <= -STABILITY_MARGIN * w0, w0 the nominal
+#: plant's unstable pole.  A loop designed to the bare boundary (abscissa -> 0-) has a pole that
+#: rounding can put on either side of it, and a norm that is then finite on one machine and
+#: infinite on another; 1e-4 w0 is five orders of magnitude above the eigenvalues' backward error
+#: (:func:`derive.lti.stability_tolerance`, 1e-9 ||A||).  Where the optimum lies on the boundary it
+#: has a price: the order-1 designs' worst case rises from 74.24 to 74.81 (own vehicle) and from
+#: 189.41 to 192.70 (the paper's file), the loops that reached the lower values having a load-box
+#: corner at abscissa -2e-6.
+STABILITY_MARGIN = 1e-4
 
 
 def log_objective_and_gradient(theta, struct, fd, rows):
@@ -72,7 +83,7 @@ def controller_pole_radius(theta, struct):
     return float(np.max(np.abs(np.linalg.eigvals(A))))
 
 
-def polish(theta0, struct, w0, plants, fd, eps=1e-4, maxiter=200, band=np.log(1e3)):
+def polish(theta0, struct, w0, plants, fd, eps=STABILITY_MARGIN, maxiter=200, band=np.log(1e3)):
     """theta, history = polish(theta0, struct, w0, plants, fd): SLSQP on the epigraph form.
 
     Iterates whose controller has a pole beyond a tenth of the grid's top

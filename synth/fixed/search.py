@@ -64,6 +64,7 @@ from synth.fixed.certify import certify_plant
 from synth.weights import weighted_objective
 from synth.fixed.core import (controller_ss, design_plant_set, frequency_data, grid_objective,
                          load_box_plants, make_structure, theta_from_ss)
+from synth.fixed.local import STABILITY_MARGIN
 from synth.fixed.seeds import closed_loop_abscissas, reduced_optimum_seeds, stabilising_seeds
 
 __all__ = ["FixedStructureResult", "fixed_structure_search", "certify_fixed", "plant_optima",
@@ -185,37 +186,97 @@ def certify_fixed(K, parameter_set, weights, plants=None, box_grid=(11, 12), wit
 #: Structures with at most this many coefficients (order 1: three) end with :func:`_exact_polish`.
 #: Their objective has a flat valley in which the convex-concave and local steps stop short, at a
 #: point that rounding decides (own vehicle, order 1: worst gamma 75.10 to 77.43 on four BLAS
-#: kernels, the third coefficient anywhere from 332 to 598; after the polish 74.2388 to 74.2415,
-#: and on the paper's file 189.409 to 189.428 where it was 193.17); it costs 200 exact
-#: evaluations, 3 to 6 s.  Orders 2 and 3 were measured to agree across kernels to 1e-11 without it.
+#: kernels, the third coefficient anywhere from 332 to 598).  After the polish: own vehicle
+#: 74.810347 and the paper's file 192.69626 under the Haswell, Nehalem and Sandybridge kernels,
+#: coefficients within 2e-5.  The stability margin costs order 1 what it gained on the boundary:
+#: 74.24 (own) and 189.41 (paper) were reached with a load-box corner's loop at abscissa -2e-6.
+#: Orders 2 and 3 were measured to agree across kernels to 1e-11 without it.
 EXACT_POLISH_MAX_PARAMETERS = 3
 
 
-def _exact_polish(theta, value, struct, w0, plants, weights):
-    """``theta, gamma = _exact_polish(theta, gamma, ...)``: Nelder-Mead on the exact worst-case gamma.
+def _exact_polish(theta, value, struct, w0, plants, weights, maxiter=100):
+    """``theta, gamma = _exact_polish(theta, gamma, ...)``: SLSQP on the exact worst-case gamma.
 
-    The objective is the largest :func:`derive.lti.hinf_norm` of the weighted objective over the
-    objective plants, +inf where any design plant's loop is not stable (a barrier: the simplex
-    never leaves the stabilising set).  Derivative-free, so it does not stop where the grid's
-    nonsmooth maximum misleads a gradient step; the result is kept only if it is better.
+    The epigraph form of the grid polish (:func:`synth.fixed.local.polish`), on exact norms:
+
+        minimise t  subject to  log t >= log gamma_i(theta)    (objective plants)
+                                -abscissa_j(theta)/w0 >= STABILITY_MARGIN   (every design plant)
+
+    with gamma_i = :func:`derive.lti.hinf_norm` of the weighted objective and its gradient
+    exact at the peak frequency (the gradient of a simple largest singular value at a fixed
+    frequency, :func:`synth.fixed.local.log_objective_and_gradient`; the peak's own shift does
+    not enter to first order).  The stability margin is
+    :data:`synth.fixed.local.STABILITY_MARGIN`: a polish that only kept the loops stable drove a
+    load-box corner onto the boundary (abscissa -2e-6 and -1e-8 on two BLAS kernels, its norm
+    finite on one and infinite on the other), and a derivative-free simplex with that margin as a
+    barrier stopped wherever it met it (74.81 and 76.21 on two kernels); the KKT point of this
+    problem is the same on every kernel (74.810347 on both, coefficients within 2e-5).  The
+    result is kept only if it is better and keeps the margin.
 
     References
     ----------
-    J. A. Nelder, R. Mead, "A simplex method for function minimization", Comput. J. 7 (1965) 308-313.
+    D. Kraft, "A software package for sequential quadratic programming", DFVLR-FB 88-28 (1988).
+    P. Apkarian, D. Noll, "Nonsmooth H-infinity synthesis", IEEE TAC 51 (2006) 71-86.
     """
     import scipy.optimize
 
-    def exact(t):
-        Kt = controller_ss(t, struct, w0)
-        if not all(is_stable(closed_loop_system(p.ss, Kt).A) for p in plants.plants):
-            return np.inf
-        return max(hinf_norm(weighted_objective(p.ss, Kt, weights))[0] for p in plants.objective)
+    from synth.fixed.local import log_objective_and_gradient
 
-    res = scipy.optimize.minimize(exact, np.asarray(theta, float), method="Nelder-Mead",
-                                  options={"xatol": 1e-5, "fatol": 1e-5 * max(1.0, float(value)), "maxfev": 200})
-    if np.isfinite(res.fun) and res.fun < value:
-        return np.asarray(res.x, float), float(res.fun)
-    return np.asarray(theta, float), float(value)
+    x0 = np.asarray(theta, float)
+    scale = np.abs(x0) + 1e-6 * max(1.0, float(np.max(np.abs(x0))))
+    objective = plants.objective
+    rows = [k for k, p in enumerate(plants.plants) if p.role == "objective"]
+    cache = {}
+
+    def norms(t):
+        key = t.tobytes()
+        if key not in cache:
+            Kt = controller_ss(t, struct, w0)
+            cache.clear()
+            cache[key] = [hinf_norm(weighted_objective(p.ss, Kt, weights)) for p in objective]
+        return cache[key]
+
+    def con_perf(z):
+        g = np.array([gw[0] for gw in norms(z[:-1] * scale)])
+        return np.log(z[-1]) - np.log(np.where(np.isfinite(g), g, 1e300))
+
+    def con_perf_jac(z):
+        t = z[:-1] * scale
+        J = np.zeros((len(objective), z.size))
+        for r, (k, (g, w)) in enumerate(zip(rows, norms(t))):
+            fd = frequency_data(plants, weights, [w if np.isfinite(w) and w > 0 else 1e-9], w0)
+            _, dlog = log_objective_and_gradient(t, struct, fd, [k])
+            J[r, :-1] = -dlog[0] * scale
+        J[:, -1] = 1.0 / z[-1]
+        return J
+
+    def con_stab(z):
+        return -closed_loop_abscissas(z[:-1] * scale, struct, w0, plants) - STABILITY_MARGIN
+
+    def con_stab_jac(z):
+        base = con_stab(z)
+        J = np.zeros((base.size, z.size))
+        for j in range(z.size - 1):
+            zp = z.copy()
+            zp[j] += 1e-7 * max(1.0, abs(z[j]))
+            J[:, j] = (con_stab(zp) - base) / (zp[j] - z[j])
+        return J
+
+    z0 = np.concatenate([x0 / scale, [float(value) if np.isfinite(value) else
+                                      float(np.nanmax(np.exp(-con_perf(np.append(x0 / scale, 1.0)))))]])
+    with np.errstate(all="ignore"):
+        res = scipy.optimize.minimize(
+            lambda z: z[-1], z0, jac=lambda z: np.eye(z.size)[-1], method="SLSQP",
+            constraints=[{"type": "ineq", "fun": con_perf, "jac": con_perf_jac},
+                         {"type": "ineq", "fun": con_stab, "jac": con_stab_jac}],
+            options={"maxiter": maxiter, "ftol": 1e-12})
+    t = res.x[:-1] * scale
+    if not np.max(closed_loop_abscissas(t, struct, w0, plants)) <= -STABILITY_MARGIN * (1 - 1e-6):
+        return x0, float(value)
+    g = max(gw[0] for gw in norms(t))
+    if np.isfinite(g) and g < value:
+        return t, float(g)
+    return x0, float(value)
 
 
 def _w0(parameter_set):
