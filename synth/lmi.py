@@ -39,6 +39,16 @@ problem: cond 2e5, fastest controller pole -2.3e5 rad/s, closed-loop norm
 first prescaled (:mod:`synth.scaling`: state balancing, D12/D21
 normalisation) and the controller mapped back.
 
+The reconstruction level.  The first SDP's optimum is an interior-point result on an
+ill-conditioned problem: Clarabel ends it ``optimal`` at values that differ by 1.7e-4 between two
+BLAS kernels (own vehicle: 0.771011 and 0.771139), and the reconstruction's solution moves about
+100 times as fast as its level (the controller's poles by 1.4 % between those two levels).  A level
+set from the first SDP is therefore rounding's, and so is the controller.  :func:`synthesize_lmi`
+sets it from the verified Riccati optimum instead (``reference``: :func:`synth.riccati.hinfsyn_riccati`,
+a bisection whose levels are the same on every machine), gamma = ``backoff`` * reference, when that
+lies above the first SDP's own optimum; the first SDP's gamma_opt is still reported and compared
+with the Riccati one (the cross-check).
+
 References
 ----------
 C. Scherer, P. Gahinet, M. Chilali, "Multiobjective output-feedback control
@@ -49,6 +59,7 @@ control", Int. J. Robust Nonlinear Control 4 (1994) 421-448.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -84,6 +95,9 @@ class LmiSolution:
     solver_status : tuple of str
         cvxpy's status of the two SDPs (``optimal`` or ``optimal_inaccurate``;
         the controller is certified afterwards either way, :mod:`synth.conic`).
+    level_source : str
+        What ``gamma`` is ``backoff`` times: ``"reference"`` (the verified optimum passed in)
+        or ``"sdp"`` (the first SDP's gamma_opt).
     """
 
     K: ct.StateSpace
@@ -94,6 +108,7 @@ class LmiSolution:
     condition_number: float
     solve_time: float
     solver_status: tuple = ()
+    level_source: str = "sdp"
 
 
 def _blocks(P, nmeas, ncon):
@@ -175,8 +190,8 @@ def _reconstruct(blocks, X, Y, Ah, Bh, Ch, Dh):
     return ct.ss(Ak, Bk, Ck, Dk), cond
 
 
-def hinfsyn_lmi(P, nmeas=1, ncon=1, backoff=1.02, coupling=1.01):
-    """sol = hinfsyn_lmi(P, nmeas=1, ncon=1)
+def hinfsyn_lmi(P, nmeas=1, ncon=1, backoff=1.02, coupling=1.01, reference=None):
+    """sol = hinfsyn_lmi(P, nmeas=1, ncon=1, reference=None)
 
     Full-order H-inf controller of the generalised plant ``P`` by LMIs.
 
@@ -190,6 +205,10 @@ def hinfsyn_lmi(P, nmeas=1, ncon=1, backoff=1.02, coupling=1.01):
         Reconstruction level gamma = backoff * gamma_opt (> 1).
     coupling : float
         rho >= 1 in [[Y, rho I], [rho I, X]] >= 0 for the reconstruction.
+    reference : float, optional
+        A verified optimal level (e.g. the Riccati bisection's); the controller is reconstructed
+        at ``backoff * reference`` when that is above the first SDP's optimum, else at
+        ``backoff * gamma_opt`` (module docstring).
 
     Returns
     -------
@@ -217,7 +236,9 @@ def hinfsyn_lmi(P, nmeas=1, ncon=1, backoff=1.02, coupling=1.01):
     t0 = time.perf_counter()
     first = _solve(bb)
     g_opt = first[0]
-    level = backoff * g_opt
+    source, level = "sdp", backoff * g_opt
+    if reference is not None and math.isfinite(reference) and backoff * reference > g_opt:
+        source, level = "reference", backoff * float(reference)
     rho = coupling
     last = None
     for _ in range(4):
@@ -234,7 +255,7 @@ def hinfsyn_lmi(P, nmeas=1, ncon=1, backoff=1.02, coupling=1.01):
     K = unscale_controller(Kb, sp)
     return LmiSolution(K=K, gamma=float(level), gamma_opt=float(g_opt), backoff=float(backoff),
                        coupling=float(rho), condition_number=cond, solve_time=t1 - t0,
-                       solver_status=(first[7], sol[7]))
+                       solver_status=(first[7], sol[7]), level_source=source)
 
 
 def synthesize_lmi(G, weights, plant_name="plant", backoff=1.02, coupling=1.01):
@@ -242,16 +263,25 @@ def synthesize_lmi(G, weights, plant_name="plant", backoff=1.02, coupling=1.01):
 
     The LMI route on the mixed-sensitivity problem of
     :func:`synth.weights.generalized_plant`; returns a certified
-    :class:`synth.result.SynthesisResult` (gamma = backoff * gamma_opt, the
-    level the controller was built for; gamma_checked recomputed).
+    :class:`synth.result.SynthesisResult` (gamma: the level the controller was built for,
+    backoff times the Riccati route's verified optimum where that route applies and lies
+    above the SDP's optimum, else backoff * gamma_opt (module docstring); gamma_opt: the
+    first SDP's; gamma_checked recomputed).
     """
     from .result import certify
+    from .riccati import hinfsyn_riccati
     from .weights import generalized_plant
 
     P = generalized_plant(G, weights)
-    sol = hinfsyn_lmi(P, 1, 1, backoff=backoff, coupling=coupling)
+    try:
+        reference = hinfsyn_riccati(P, 1, 1).gamma_opt
+    except (AssumptionError, InfeasibleError):
+        reference = None
+    sol = hinfsyn_lmi(P, 1, 1, backoff=backoff, coupling=coupling, reference=reference)
     kp = np.linalg.eigvals(sol.K.A) if sol.K.nstates else np.zeros(0)
     details = (("backoff", sol.backoff), ("coupling", sol.coupling),
+               ("level_source", "riccati verified optimum" if sol.level_source == "reference" else
+                "first SDP's optimum"),
                ("condition_number", sol.condition_number), ("solve_time", sol.solve_time),
                ("fastest_controller_pole", float(np.min(kp.real)) if kp.size else None),
                ("solver", "cvxpy/clarabel, Scherer change of variables"),

@@ -184,3 +184,21 @@ def test_lmi_inaccurate_solution_is_recorded_not_shown():
     assert res.closed_loop_stable
     assert res.gamma_checked == pytest.approx(hinf_norm(weighted_objective(G, res.controller, W))[0], rel=1e-9)
     assert res.gamma_checked <= res.gamma
+
+
+def test_lmi_level_is_the_verified_riccati_optimum_and_rounding_cannot_move_it(problem, riccati, lmi):
+    # the first SDP's optimum is known only to the interior-point solver's accuracy; the level the
+    # controller is rebuilt at is backoff times the Riccati bisection's verified optimum, so a
+    # plant perturbed by a relative 1e-14 (what other BLAS kernels do) gives the same level and a
+    # checked norm within the schema's 1e-4 for RH-inf designs
+    assert lmi.detail("level_source") == "riccati verified optimum"
+    assert lmi.gamma == pytest.approx(lmi.detail("backoff") * riccati.gamma_opt, rel=1e-15)
+    assert lmi.gamma > lmi.gamma_opt
+    G, W = problem
+    rng = np.random.default_rng(7)
+    Gp = ct.ss(*(np.asarray(M, float) * (1 + 1e-14 * rng.uniform(-1, 1, np.shape(M)))
+                 for M in (G.A, G.B, G.C, G.D)))
+    other = synthesize_lmi(Gp, W, plant_name="nominal")
+    assert other.gamma == pytest.approx(lmi.gamma, rel=1e-12)
+    assert other.gamma_checked == pytest.approx(lmi.gamma_checked, rel=1e-4)
+    assert other.gamma_checked <= other.gamma
