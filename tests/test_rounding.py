@@ -115,3 +115,35 @@ def test_compare_results_singular_values_at_their_rounding_level():
     assert compare_results(a, b) == []
     c = {"reductions": {"z2": {"singular_values": [10.0, 0.2, 0.0], "rounding_level": 0.05}}}
     assert [p for p, _ in compare_results(a, c)] == ["reductions/z2/singular_values/1"]
+
+
+def test_compare_results_nearly_double_poles_by_their_mean_and_spread():
+    # a nearly defective pair of a non-normal matrix: a perturbation of norm d ||A|| moves its
+    # members by ~M d ||A|| / sqrt|c| and their mean by ~d ||A|| (Stewart & Sun 1990, ch. V); a
+    # designed controller's closed loop is compared by the mean and the spread of such a cluster,
+    # so the members' motion is not a difference
+    rng = np.random.default_rng(3)
+    M, c = 1e4, -0.02
+    where = "controllers/synth:youla/reference_plants/nominal"
+    moved = 0
+    for _ in range(20):
+        A = np.array([[-6.8555, M], [c / M, -6.8555]])
+        B = A + 10.0 ** rng.uniform(-12.5, -11.5) * np.linalg.norm(A, 2) * rng.uniform(-1, 1, (2, 2))
+
+        def doc(X):
+            rows = [[z.real, z.imag] for z in sorted(np.linalg.eigvals(X), key=lambda z: z.imag)] + [[-100.0, 0.0]]
+            return {"controllers": {"synth:youla": {"reference_plants": {"nominal": {"poles": rows}}}}}
+
+        ra, rb = (np.array(doc(X)["controllers"]["synth:youla"]["reference_plants"]["nominal"]["poles"])
+                  for X in (A, B))
+        moved += np.max(np.abs(ra[:2, 1] - rb[:2, 1])) > 1e-3 * abs(ra[0, 1])
+        assert compare_results(doc(A), doc(B)) == [], where
+    assert moved >= 5                    # pole by pole, these draws differ beyond 1e-3 of the member
+    # a cluster that really moved is found, a single pole pole by pole, and a changed cluster structure
+    a = {"x": {"poles": [[-6.8555, 0.1415], [-6.8555, -0.1415], [-100.0, 0.0]]}}
+    b = {"x": {"poles": [[-6.9, 0.1415], [-6.9, -0.1415], [-100.0, 0.0]]}}
+    assert [p for p, _ in compare_results(a, b)] == ["x/poles/0"]
+    c = {"x": {"poles": [[-6.8555, 0.1415], [-6.8555, -0.1415], [-100.2, 0.0]]}}
+    assert [p for p, _ in compare_results(a, c)] == ["x/poles/2/0"]
+    d = {"x": {"poles": [[-6.8555, 0.1415], [-6.8555, -0.1415], [-6.9, 0.0]]}}
+    assert "pole clusters differ" in compare_results(a, d)[0][1]

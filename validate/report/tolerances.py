@@ -14,7 +14,16 @@ through the computation by its conditioning.  What is promised across machines:
   that matches its key path wins; ``*`` matches one key or list index, ``**`` any number):
   relative ``rtol`` of the larger magnitude, or absolute ``atol``, whichever is larger;
   a reduction's singular values that carry a finite ``rounding_level`` (the Zilouchian
-  reading: eigenvalues of P Q) agree in sigma^2 within twice its square.
+  reading: eigenvalues of P Q) agree in sigma^2 within twice its square;
+* a list of poles (key ``poles``, rows ``[re, im]``) is compared pole by pole, except where poles
+  lie within :data:`CLUSTER_RTOL` of each other: such a cluster (a nearly double pair, real or
+  complex) is compared by its mean and its spread (the mean squared distance of its members from
+  the mean), each within its row's rtol of the cluster's modulus (squared for the spread).  A
+  perturbation of size d of the matrix moves the members of a nearly defective cluster by about
+  sqrt(d) but its mean by about d (Stewart & Sun, Matrix Perturbation Theory, 1990, ch. V): the
+  Youla design's closed loop on the paper's nominal plant has the pair -6.8555 +- 0.1415j, whose
+  imaginary part moves by 3.5e-3 relative between two BLAS kernels for a controller that moves
+  by 1e-8.
 
 :func:`compare_results` enforces exactly this table; ``bench/bench_kernels.py`` runs it on
 ``run``'s output under every OpenBLAS kernel of the machine, and the documentation's results.json
@@ -35,7 +44,7 @@ import fnmatch
 import math
 import re
 
-__all__ = ["TOLERANCES", "tolerance_for", "compare_results", "mask_numbers"]
+__all__ = ["TOLERANCES", "CLUSTER_RTOL", "tolerance_for", "compare_results", "mask_numbers"]
 
 #: Integers are identical across machines, except where their row allows more than this relative
 #: difference: counts of work or cycles on a designed controller (the proof's cells, the chip's cycles).
@@ -71,6 +80,9 @@ TOLERANCES = (
     ("synthesis/**", 1e-4, 1e-9, "RH-inf designs"),
     ("controllers/synth:*/**", 1e-3, 1e-6, "RH-inf designs and what is measured on them"),
     ("reductions/**", 1e-4, 1e-6, "reductions: singular values, bounds"),
+    # the paper's Tables 2-4 against our reductions of R15: distances, poles and zeros measured on those
+    # reductions (their zeros are the roots of a reduced controller, defined as the reduction is)
+    ("paper/tables/**", 1e-4, 1e-9, "our reductions of R15 against the printed tables"),
     ("controllers/reduced:*/**", 1e-4, 1e-6, "reduced controllers"),
     ("high_order_controller/**", 1e-3, 1e-6, "the RH-inf design the reductions start from"),
     # the proof over the continuous box of the recommended point: its bounds are refined to the proof's
@@ -85,6 +97,9 @@ TOLERANCES = (
     ("computation_delay/recommended_on_chip/**", 1e-2, 1e-6, "cycles of a designed controller's step"),
     ("**", 1e-9, 1e-12, "norms and poles of a given controller, plants, limits"),
 )
+
+#: Poles within this relative distance of each other (of the larger modulus) form a cluster.
+CLUSTER_RTOL = 0.05
 
 _NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
 
@@ -141,6 +156,58 @@ def _singular_values(a, b, path, out):
                                                    f"{rl:.3g}^2, or rtol {rtol:g}; {kind})"))
 
 
+def _is_pole_list(x):
+    return isinstance(x, list) and all(isinstance(r, list) and len(r) == 2 and
+                                       all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in r)
+                                       for r in x)
+
+
+def _clusters(z):
+    """Index groups of the poles ``z`` linked by distance <= CLUSTER_RTOL of the larger modulus, in
+    the order of their first member."""
+    parent = list(range(len(z)))
+
+    def root(i):
+        while parent[i] != i:
+            i = parent[i]
+        return i
+
+    for i in range(len(z)):
+        for j in range(i + 1, len(z)):
+            if abs(z[i] - z[j]) <= CLUSTER_RTOL * max(abs(z[i]), abs(z[j])):
+                parent[root(j)] = root(i)
+    groups = {}
+    for i in range(len(z)):
+        groups.setdefault(root(i), []).append(i)
+    return sorted(groups.values(), key=lambda g: g[0])
+
+
+def _poles(a, b, path, out):
+    """A pole list: pole by pole, a cluster by its mean and spread (module docstring)."""
+    if len(a) != len(b):
+        out.append((path, f"lengths differ: {len(a)} != {len(b)}"))
+        return
+    za, zb = [complex(*r) for r in a], [complex(*r) for r in b]
+    ca, cb = _clusters(za), _clusters(zb)
+    if ca != cb:
+        out.append((path, f"pole clusters differ: {ca} != {cb}"))
+        return
+    rtol, atol, kind = tolerance_for(f"{path}/0/0")
+    for g in ca:
+        if len(g) == 1:
+            _compare(a[g[0]], b[g[0]], f"{path}/{g[0]}", out)
+            continue
+        ma, mb = (sum(z[i] for i in g) / len(g) for z in (za, zb))
+        va, vb = (sum(abs(z[i] - m) ** 2 for i in g) / len(g) for z, m in ((za, ma), (zb, mb)))
+        scale = max(abs(ma), abs(mb))
+        for what, x, y, allowed in (("mean", ma, mb, max(atol, rtol * scale)),
+                                    ("spread", va, vb, max(atol, rtol * scale * scale))):
+            if not abs(x - y) <= allowed:
+                out.append((f"{path}/{g[0]}", f"cluster {g} {what}: {x!r} != {y!r} (|diff| {abs(x - y):.3g}; "
+                                               f"allowed {allowed:.3g}: rtol {rtol:g} of the cluster's "
+                                               f"modulus; {kind})"))
+
+
 def _compare(a, b, path, out):
     here = path or "(top)"
     if isinstance(a, dict) and isinstance(b, dict):
@@ -152,6 +219,9 @@ def _compare(a, b, path, out):
         for k in a:
             if k == "singular_values" and rounding:
                 _singular_values(a, b, path, out)
+                continue
+            if k == "poles" and _is_pole_list(a[k]) and _is_pole_list(b[k]):
+                _poles(a[k], b[k], f"{path}/{k}" if path else k, out)
                 continue
             _compare(a[k], b[k], f"{path}/{k}" if path else str(k), out)
     elif isinstance(a, list) and isinstance(b, list):
