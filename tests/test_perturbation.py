@@ -121,6 +121,14 @@ def test_order1_design_is_the_same_under_rounding_and_keeps_its_stability_margin
         assert np.max(a) <= -STABILITY_MARGIN * (1 - 1e-6)
         assert res.certified and all(np.isfinite(g) for _, g in res.plant_gammas)
     (g0, g1) = (r.worst_case_gamma for r in runs)
+    # the design equalises the load cases' norms: the worst plant is named by the tie rule (the first
+    # case, in file order, within derive.lti.rounding.DESIGN_RTOL of the largest), on both
+    from derive.lti.rounding import DESIGN_RTOL, ties
+    for res in runs:
+        gam = dict(res.plant_gammas)
+        first = next(c.name for c in ps.cases if ties(gam[c.name], res.worst_case_gamma, DESIGN_RTOL))
+        assert res.worst_case_plant == first
+        assert res.worst_case_gamma == max(gam[c.name] for c in ps.cases)
     assert g1 == pytest.approx(g0, rel=1e-4)        # the schema's row for certified worst cases
     for M in ("A", "B", "C", "D"):
         assert np.allclose(getattr(runs[1].controller, M), getattr(runs[0].controller, M), rtol=rtol_design, atol=0)

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from derive.lti import hinf_norm
 from derive.lti.norms import peak_frequency
-from derive.lti.rounding import (EPS, FAILS, HOLDS, UNDECIDED, decide_at_most, product_eig_bound,
+from derive.lti.rounding import (EPS, FAILS, HOLDS, UNDECIDED, decide_at_most, first_tied_max, product_eig_bound,
                                  rounding_text, sign_beyond, ties)
 from validate.report.tolerances import TOLERANCES, compare_results, mask_numbers, tolerance_for
 
@@ -147,3 +147,14 @@ def test_compare_results_nearly_double_poles_by_their_mean_and_spread():
     assert [p for p, _ in compare_results(a, c)] == ["x/poles/2/0"]
     d = {"x": {"poles": [[-6.8555, 0.1415], [-6.8555, -0.1415], [-6.9, 0.0]]}}
     assert "pole clusters differ" in compare_results(a, d)[0][1]
+
+
+def test_first_tied_max_names_the_first_of_tied_maxima():
+    # values that a design equalises (to rounding) name the first in the given order, whatever the last bits
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        v = 74.81 * (1 + 1e-12 * rng.uniform(-1, 1, 5))
+        v[0] = 60.0
+        assert first_tied_max(v) == 1
+    assert first_tied_max([1.0, 2.0, 2.0 * (1 + 2e-3)]) == 2     # beyond DESIGN_RTOL: the largest
+    assert first_tied_max([1.0, np.inf, np.inf]) == 1

@@ -34,7 +34,7 @@ import math
 import numpy as np
 
 __all__ = ["EPS", "DESIGN_RTOL", "HOLDS", "FAILS", "UNDECIDED", "product_eig_bound", "sign_beyond",
-           "decide_at_most", "rounding_text", "ties"]
+           "decide_at_most", "rounding_text", "ties", "first_tied_max"]
 
 #: Unit roundoff of IEEE double precision (numpy's ``finfo(float).eps``).
 EPS = float(np.finfo(float).eps)
@@ -111,3 +111,12 @@ def ties(a, b, rtol):
     if math.isinf(a) or math.isinf(b):
         return a == b
     return abs(a - b) <= rtol * max(abs(a), abs(b))
+
+
+def first_tied_max(values, rtol=DESIGN_RTOL):
+    """``i = first_tied_max(values)``: index of the first value, in the given order, that ties with the
+    largest (:func:`ties` at ``rtol``): the tie rule for naming where a maximum is attained, e.g. the
+    plant whose norm is the worst case when a design has equalised several."""
+    values = [float(v) for v in values]
+    top = max(values)
+    return next(i for i, v in enumerate(values) if v == top or ties(v, top, rtol))

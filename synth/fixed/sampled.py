@@ -74,7 +74,7 @@ from derive.errors import InfeasibleError, InputError
 from derive.lti import (classify_poles, closed_loop_matrix, closed_loop_system, disk_margin, freqresp, hinf_norm,
                         is_stable, tustin_constant)
 from derive.lti.norms import peak_frequency
-from derive.lti.rounding import DESIGN_RTOL, FAILS, decide_at_most, ties
+from derive.lti.rounding import DESIGN_RTOL, FAILS, decide_at_most, first_tied_max
 from derive.lti.sampling import split_delay, zoh_delayed
 from derive.lti.threads import single_blas_thread
 
@@ -647,8 +647,7 @@ def _tied_worst(seen):
     value ties with it within :data:`derive.lti.rounding.DESIGN_RTOL` (the tie rule: two plants
     whose norms a designed controller equalises are not told apart by rounding)."""
     top = max(v for v, _ in seen)
-    name = next(n for v, n in seen if ties(v, top, DESIGN_RTOL) or v == top)
-    return top, name
+    return top, seen[first_tied_max([v for v, _ in seen], DESIGN_RTOL)][1]
 
 
 def _plant_by_name(ctx, name):

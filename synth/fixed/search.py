@@ -59,6 +59,7 @@ import numpy as np
 
 from derive.errors import InfeasibleError, InputError, SystemTypeError
 from derive.lti import classify_poles, closed_loop_system, hinf_norm, is_stable
+from derive.lti.rounding import first_tied_max
 from synth.analysis import controller_poles_report, minimal_effort_bound
 from synth.fixed.certify import certify_plant
 from synth.weights import weighted_objective
@@ -448,13 +449,16 @@ def fixed_structure_search(parameter_set, order=2, structure="tf", weights=None,
     K = controller_ss(th, struct, w0)
     certs, (box_ok, box_worst) = certify_fixed(K, parameter_set, weights, every_plant, box_grid)
     obj = [c for c in certs if c.role == "objective"]
-    worst = max(obj, key=lambda c: c.gamma)
+    # the design equalises several plants' norms (order 1: the five cases to 1e-8): the worst plant is
+    # named by the tie rule, not by the last bits
+    worst = obj[first_tied_max([c.gamma for c in obj])]
+    worst_gamma = max(float(c.gamma) for c in obj)
     poles, n_rhp, n_int = controller_poles_report(K)
     nominal = every_plant.plants[0]
-    certified = bool(all(c.stable for c in certs) and box_ok and np.isfinite(worst.gamma))
+    certified = bool(all(c.stable for c in certs) and box_ok and np.isfinite(worst_gamma))
     return FixedStructureResult(
         controller=K, order=struct.order, structure=struct.name, approach=approach,
-        worst_case_gamma=float(worst.gamma), worst_case_plant=worst.name,
+        worst_case_gamma=worst_gamma, worst_case_plant=worst.name,
         plant_gammas=tuple((c.name, float(c.gamma)) for c in certs), grid_gamma=grid_val,
         certified=certified, stable_on_plants=tuple((c.name, c.stable) for c in certs),
         load_box_stable=box_ok, load_box_worst_abscissa=box_worst, load_box_grid=tuple(box_grid),

@@ -172,7 +172,8 @@ RESULTS_FIELDS = (
     _f("fixed_structure", "list", "the fixed-structure designs for every load case and the box at once",
        _f("order", "integer", "order"), _f("structure", "string", "the controller structure"),
        _f("approach", "string", "how it was found"), _f("worst_case_gamma", "number", "worst-case gamma"),
-       _f("worst_case_plant", "string", "where it is attained"),
+       _f("worst_case_plant", "string", "where it is attained: the first load case, in file order, within "
+                                         "1e-3 of it (the tie rule)"),
        _f("plant_gammas", "map", "per load case: gamma"), _f("certified", "boolean", "certificate holds"),
        _f("load_box_stable", "boolean", "stable over the load box"),
        _f("ks_norm_nominal", "number", "nominal ||KS||inf (V/rad)"),
