@@ -51,6 +51,7 @@ sec. 5.10 (minimal input usage ||KS|| >= 1/|G_s(p)|).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -193,9 +194,11 @@ def certify_fixed(K, parameter_set, weights, plants=None, box_grid=(11, 12), wit
 #: 74.24 (own) and 189.41 (paper) were reached with a load-box corner's loop at abscissa -2e-6.
 #: Orders 2 and 3 were measured to agree across kernels to 1e-11 without it.
 EXACT_POLISH_MAX_PARAMETERS = 3
+#: Restarts of the exact polish's SLSQP where it stops short of convergence (:func:`_exact_polish`).
+EXACT_POLISH_RESTARTS = 4
 
 
-def _exact_polish(theta, value, struct, w0, plants, weights, maxiter=100):
+def _exact_polish(theta, value, struct, w0, plants, weights, maxiter=50):
     """``theta, gamma = _exact_polish(theta, gamma, ...)``: SLSQP on the exact worst-case gamma.
 
     The epigraph form of the grid polish (:func:`synth.fixed.local.polish`), on exact norms:
@@ -211,8 +214,9 @@ def _exact_polish(theta, value, struct, w0, plants, weights, maxiter=100):
     load-box corner onto the boundary (abscissa -2e-6 and -1e-8 on two BLAS kernels, its norm
     finite on one and infinite on the other), and a derivative-free simplex with that margin as a
     barrier stopped wherever it met it (74.81 and 76.21 on two kernels); the KKT point of this
-    problem is the same on every kernel (74.810347 on both, coefficients within 2e-5).  The
-    result is kept only if it is better and keeps the margin.
+    problem is the same on every kernel (74.810347 under Haswell, Sandybridge and Nehalem, also from
+    inputs perturbed by 1e-14; coefficients within 5e-6).  SLSQP is restarted where it stops short
+    (:data:`EXACT_POLISH_RESTARTS`).  The result is kept only if it is better and keeps the margin.
 
     References
     ----------
@@ -245,7 +249,10 @@ def _exact_polish(theta, value, struct, w0, plants, weights, maxiter=100):
         t = z[:-1] * scale
         J = np.zeros((len(objective), z.size))
         for r, (k, (g, w)) in enumerate(zip(rows, norms(t))):
-            fd = frequency_data(plants, weights, [w if np.isfinite(w) and w > 0 else 1e-9], w0)
+            # a peak at w = inf is the high-frequency limit ||D||: its gradient is that of a frequency
+            # far above every pole (1e6 w0); a peak at w = 0, that of a frequency far below them
+            w = 1e6 * w0 if math.isinf(w) else (w if w > 0 else 1e-6 * w0)
+            fd = frequency_data(plants, weights, [w], w0)
             _, dlog = log_objective_and_gradient(t, struct, fd, [k])
             J[r, :-1] = -dlog[0] * scale
         J[:, -1] = 1.0 / z[-1]
@@ -263,21 +270,33 @@ def _exact_polish(theta, value, struct, w0, plants, weights, maxiter=100):
             J[:, j] = (con_stab(zp) - base) / (zp[j] - z[j])
         return J
 
-    z0 = np.concatenate([x0 / scale, [float(value) if np.isfinite(value) else
-                                      float(np.nanmax(np.exp(-con_perf(np.append(x0 / scale, 1.0)))))]])
-    with np.errstate(all="ignore"):
-        res = scipy.optimize.minimize(
-            lambda z: z[-1], z0, jac=lambda z: np.eye(z.size)[-1], method="SLSQP",
-            constraints=[{"type": "ineq", "fun": con_perf, "jac": con_perf_jac},
-                         {"type": "ineq", "fun": con_stab, "jac": con_stab_jac}],
-            options={"maxiter": maxiter, "ftol": 1e-12})
-    t = res.x[:-1] * scale
-    if not np.max(closed_loop_abscissas(t, struct, w0, plants)) <= -STABILITY_MARGIN * (1 - 1e-6):
-        return x0, float(value)
-    g = max(gw[0] for gw in norms(t))
-    if np.isfinite(g) and g < value:
-        return t, float(g)
-    return x0, float(value)
+    def worst(x):
+        g = max(gw[0] for gw in norms(x))
+        ok = np.max(closed_loop_abscissas(x, struct, w0, plants)) <= -STABILITY_MARGIN * (1 - 1e-6)
+        return float(g) if ok and np.isfinite(g) else math.inf
+
+    best_x, best_g = x0, float(value)
+    # the cases' norms are equal at the optimum (order 1: their common peak at w = inf), so SLSQP's
+    # active constraints are nearly dependent and its line search can stop short: it is restarted from
+    # where it stopped (at most RESTARTS times) until it ends converged or gains nothing
+    for _ in range(1 + EXACT_POLISH_RESTARTS):
+        z0 = np.concatenate([best_x / scale, [best_g if np.isfinite(best_g) else
+                                              float(np.nanmax(np.exp(-con_perf(np.append(best_x / scale, 1.0)))))]])
+        with np.errstate(all="ignore"):
+            res = scipy.optimize.minimize(
+                lambda z: z[-1], z0, jac=lambda z: np.eye(z.size)[-1], method="SLSQP",
+                constraints=[{"type": "ineq", "fun": con_perf, "jac": con_perf_jac},
+                             {"type": "ineq", "fun": con_stab, "jac": con_stab_jac}],
+                options={"maxiter": maxiter, "ftol": 1e-12})
+        t = res.x[:-1] * scale
+        g = worst(t)
+        if not g < best_g:
+            break
+        gain = (best_g - g) / g
+        best_x, best_g = t, g
+        if res.status == 0 or gain < 1e-9:
+            break
+    return np.asarray(best_x, float), float(best_g)
 
 
 def _w0(parameter_set):
