@@ -216,7 +216,8 @@ def _exact_polish(theta, value, struct, w0, plants, weights, maxiter=50):
     barrier stopped wherever it met it (74.81 and 76.21 on two kernels); the KKT point of this
     problem is the same on every kernel (74.810347 under Haswell, Sandybridge and Nehalem, also from
     inputs perturbed by 1e-14; coefficients within 5e-6).  SLSQP is restarted where it stops short
-    (:data:`EXACT_POLISH_RESTARTS`).  The result is kept only if it is better and keeps the margin.
+    (:data:`EXACT_POLISH_RESTARTS`).  A result is kept if it keeps the margin and is better than
+    the start, or the start lacks the margin.
 
     References
     ----------
@@ -275,7 +276,9 @@ def _exact_polish(theta, value, struct, w0, plants, weights, maxiter=50):
         ok = np.max(closed_loop_abscissas(x, struct, w0, plants)) <= -STABILITY_MARGIN * (1 - 1e-6)
         return float(g) if ok and np.isfinite(g) else math.inf
 
-    best_x, best_g = x0, float(value)
+    # the start may lack the margin (the grid polish holds it on the grid's iterates only): then any
+    # result that keeps it is taken; if none does, the start is returned as it came
+    best_x, best_g = x0, worst(x0)
     # the cases' norms are equal at the optimum (order 1: their common peak at w = inf), so SLSQP's
     # active constraints are nearly dependent and its line search can stop short: it is restarted from
     # where it stopped (at most RESTARTS times) until it ends converged or gains nothing
@@ -296,6 +299,8 @@ def _exact_polish(theta, value, struct, w0, plants, weights, maxiter=50):
         best_x, best_g = t, g
         if res.status == 0 or gain < 1e-9:
             break
+    if not math.isfinite(best_g):
+        return x0, float(value)
     return np.asarray(best_x, float), float(best_g)
 
 
