@@ -91,6 +91,8 @@ def test_tolerance_table_first_match_wins():
     assert math.isinf(tolerance_for("controllers/paper:R15/box/worst_load_mass_kg")[0])
     assert math.isinf(tolerance_for("controllers/synth:lmi/controller/A/0/0")[0])
     assert TOLERANCES[-1][0] == "**"
+    # a recoverable fraction: one bisection step of 0.01 deg (validate.recoverable) over a limit of 2 deg
+    assert tolerance_for("controllers/fixed:1/min_recoverable_fraction")[1] == pytest.approx(0.01 / 2.0)
 
 
 def test_compare_results_enforces_the_table():

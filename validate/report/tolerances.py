@@ -63,6 +63,9 @@ TOLERANCES = (
     ("**/timings/**", math.inf, math.inf, "run time: not compared"),
     # recoverable tilts: bisection results, one step of 0.01 deg (validate.recoverable)
     ("**/recover*/**", 1e-3, 0.02, "recoverable tilt: one bisection step"),
+    # the smallest recoverable tilt as a fraction of its case's physical limit: one bisection step of
+    # 0.01 deg is 0.01/limit of it, 5e-3 for limits down to 2 deg (the paper's smallest is 2.31 deg)
+    ("**/min_recoverable_fraction", 1e-3, 5e-3, "recoverable fraction: one bisection step over a limit >= 2 deg"),
     ("**/physical_limit*/**", 1e-4, 0.02, "physical limit: optimal control, IPOPT tol"),
     # where a peak is attained: the location of a flat maximum moves by the square root of
     # the relative change of the function (sqrt(1e-3) ~ 3e-2)
