@@ -46,8 +46,8 @@ BLAS kernels (own vehicle: 0.771011 and 0.771139), and the reconstruction's solu
 set from the first SDP is therefore rounding's, and so is the controller.  :func:`synthesize_lmi`
 sets it from the verified Riccati optimum instead (``reference``: :func:`synth.riccati.hinfsyn_riccati`,
 a bisection whose levels are the same on every machine), gamma = ``backoff`` * reference, when that
-lies above the first SDP's own optimum; the first SDP's gamma_opt is still reported and compared
-with the Riccati one (the cross-check).
+leaves at least half the backoff's room above the first SDP's own optimum; the first SDP's gamma_opt
+is still reported and compared with the Riccati one (the cross-check).
 
 References
 ----------
@@ -207,8 +207,8 @@ def hinfsyn_lmi(P, nmeas=1, ncon=1, backoff=1.02, coupling=1.01, reference=None)
         rho >= 1 in [[Y, rho I], [rho I, X]] >= 0 for the reconstruction.
     reference : float, optional
         A verified optimal level (e.g. the Riccati bisection's); the controller is reconstructed
-        at ``backoff * reference`` when that is above the first SDP's optimum, else at
-        ``backoff * gamma_opt`` (module docstring).
+        at ``backoff * reference`` when that is at least ``1 + (backoff - 1)/2`` times the first
+        SDP's optimum (and its SDPs succeed), else at ``backoff * gamma_opt`` (module docstring).
 
     Returns
     -------
@@ -236,18 +236,25 @@ def hinfsyn_lmi(P, nmeas=1, ncon=1, backoff=1.02, coupling=1.01, reference=None)
     t0 = time.perf_counter()
     first = _solve(bb)
     g_opt = first[0]
-    source, level = "sdp", backoff * g_opt
-    if reference is not None and math.isfinite(reference) and backoff * reference > g_opt:
-        source, level = "reference", backoff * float(reference)
-    rho = coupling
+    levels = [("sdp", backoff * g_opt)]
+    # the reference level is used where it leaves the reconstruction at least half the backoff's room
+    # above the SDP's own optimum; should its SDPs still fail, the SDP's level is tried
+    if reference is not None and math.isfinite(reference) and \
+            backoff * reference >= g_opt * (1.0 + 0.5 * (backoff - 1.0)):
+        levels.insert(0, ("reference", backoff * float(reference)))
     last = None
-    for _ in range(4):
-        try:
-            sol = _solve(bb, gamma=level, coupling=rho)
-            break
-        except InfeasibleError as exc:
-            last = exc
-            rho = 1.0 + (rho - 1.0) / 4.0
+    for source, level in levels:
+        rho = coupling
+        for _ in range(4):
+            try:
+                sol = _solve(bb, gamma=level, coupling=rho)
+                break
+            except InfeasibleError as exc:
+                last = exc
+                rho = 1.0 + (rho - 1.0) / 4.0
+        else:
+            continue
+        break
     else:
         raise last
     t1 = time.perf_counter()

@@ -202,3 +202,14 @@ def test_lmi_level_is_the_verified_riccati_optimum_and_rounding_cannot_move_it(p
     assert other.gamma == pytest.approx(lmi.gamma, rel=1e-12)
     assert other.gamma_checked == pytest.approx(lmi.gamma_checked, rel=1e-4)
     assert other.gamma_checked <= other.gamma
+
+
+def test_lmi_level_falls_back_to_the_sdp_optimum_where_the_reference_leaves_no_room(problem, lmi):
+    # a reference at or below the SDP's own optimum (here: half of it) leaves the reconstruction no
+    # room: the controller is built at backoff times the SDP's optimum, as without a reference
+    from synth.weights import generalized_plant
+    G, W = problem
+    sol = hinfsyn_lmi(generalized_plant(G, W), reference=0.5 * lmi.gamma_opt)
+    assert sol.level_source == "sdp"
+    assert sol.gamma == pytest.approx(sol.backoff * sol.gamma_opt, rel=1e-15)
+    assert hinf_norm(generalized_plant(G, W).lft(sol.K))[0] <= sol.gamma * (1 + 1e-6)
