@@ -105,6 +105,7 @@ def test_order1_design_is_the_same_under_rounding_and_keeps_its_stability_margin
     # not rounding's, and the polish converges to one KKT point, the same from perturbed inputs.
     from pathlib import Path
 
+    from derive.lti.rounding import DESIGN_RTOL, ties
     from synth.cases import fixed_search_all_cases
     from synth.fixed.core import design_plant_set, make_structure
     from synth.fixed.local import STABILITY_MARGIN
@@ -123,7 +124,6 @@ def test_order1_design_is_the_same_under_rounding_and_keeps_its_stability_margin
     (g0, g1) = (r.worst_case_gamma for r in runs)
     # the design equalises the load cases' norms: the worst plant is named by the tie rule (the first
     # case, in file order, within derive.lti.rounding.DESIGN_RTOL of the largest), on both
-    from derive.lti.rounding import DESIGN_RTOL, ties
     for res in runs:
         gam = dict(res.plant_gammas)
         first = next(c.name for c in ps.cases if ties(gam[c.name], res.worst_case_gamma, DESIGN_RTOL))
