@@ -152,6 +152,48 @@ def test_bars_without_delay_and_with_a_larger_budget(ps, delay, ks_max, bar):
     assert d.worst_case.S_inf <= bar
 
 
+@pytest.mark.slow
+def test_design_ends_at_one_point_whatever_its_start(ps, design_d1):
+    # the optimum is flat: along its valley the worst case moves by 1e-5 while the coefficients
+    # move by 3e-3 and each load case's ||S|| by 3e-3, so a search stopped short ends where its
+    # path puts it.  The same budget reached from a neighbour of the front (a warm start, as the
+    # front walks) and from a start moved by 1 % must end at the same design, within the
+    # tolerance results.json states for a designed controller: certified figures 1e-4, the
+    # controller's response and its other figures 1e-3 (validate.report.tolerances)
+    ctx = SampledContext(ps, sampled_spec(TS, 1), order=2)
+    neighbour = sampled_design(ctx, 2855.0)
+    rng = np.random.default_rng(7)
+    starts = [neighbour.theta, np.array(design_d1.theta) * (1 + 0.01 * rng.uniform(-1, 1, len(design_d1.theta)))]
+    w = np.linspace(1e-3, math.pi / TS * 0.999, 2000)
+    ka = np.squeeze(design_d1.discrete(np.exp(1j * w * TS)))
+    for th in starts:
+        d = sampled_design(SampledContext(ps, sampled_spec(TS, 1), order=2), 3000.0, theta0=th)
+        assert d.certified
+        for key in ("S_inf", "T_inf", "KS_inf"):
+            assert getattr(d.worst_case, key) == pytest.approx(getattr(design_d1.worst_case, key), rel=1e-4), key
+        for row, ref in zip(d.cases, design_d1.cases):
+            assert row[0] == ref[0] and np.allclose(row[2:], ref[2:], rtol=1e-3), row
+        kb = np.squeeze(d.discrete(np.exp(1j * w * TS)))
+        assert np.max(np.abs(kb - ka) / np.abs(ka)) <= 1e-3
+
+
+@pytest.mark.slow
+def test_a_converged_grid_design_meets_its_budget_at_dc(ps, design_d1):
+    # the plant's zero at s = 0 gives S(1) = 1 and KS(1) = K_d(1): with the controller's slow
+    # unstable pole the ||KS|| peak sits at w = 0, below a grid that starts at 1e-2 rad/s (seen:
+    # 3006.5 there against 2999.7 on such a grid).  Converged on a fresh design grid, with no
+    # certificate's budget correction, the design must meet its budget exactly
+    from synth.fixed.core import controller_ss
+    from synth.fixed.sampled import CONVERGE_ROUNDS, _converge
+    ctx = SampledContext(ps, sampled_spec(TS, 1), order=2)
+    th, _, _, rounds = _converge(ctx, np.array(design_d1.theta), ctx.grid, 3000.0)
+    assert rounds < CONVERGE_ROUNDS
+    K = controller_ss(th, ctx.struct, ctx.w0)
+    wc, _ = certify_sampled(K, ctx, margins=False)
+    assert wc.stable and wc.KS_inf <= 3000.0 * (1 + 1e-6)
+    assert abs(complex(np.squeeze(discrete_controller(K, ctx.spec)(1.0)))) <= 3000.0 * (1 + 1e-6)
+
+
 # --------------------------------------------------------------------------- the front
 
 @pytest.fixture(scope="session")

@@ -34,7 +34,15 @@ evaluation (finite-difference gradients).  The program
                       log rho_i <= -eps Ts      (rho_i: spectral radius of loop i)
 
 is solved by SLSQP on a grid that is refined at the exact peak frequencies
-(:func:`derive.lti.hinf_norm`) between rounds.
+(:func:`derive.lti.hinf_norm`) between rounds.  The optimum is flat (on the
+paper's vehicle at ks_max = 3000 V/rad, one sample of delay: along its
+valley, worst-case ||S|| changes by 1e-5 while the controller's
+coefficients move by 3e-3 and other figures, ||T|| and each load case's
+||S||, by 2e-4 to 3e-3).  A search stopped short therefore ends at a point that its
+path (seeds, warm start, the rounding of a BLAS kernel) decides; the design
+ends with a convergence stage (:func:`_converge`) that refines and re-solves
+until the coefficients stop moving, so the design is the valley's minimum,
+whatever path reached it.
 
 Certification (:func:`certify_sampled`) does not trust the design grid: the
 controller is re-sampled with :func:`control.sample_system`, every load case
@@ -313,7 +321,11 @@ class SampledContext:
         self.dense = tuple(self._box_plant(m, h) for m, h in self.box.grid(*certify_grid))
         self.certify_grid = tuple(certify_grid)
         top = spec.nyquist
-        self.grid = np.unique(np.concatenate([np.logspace(-2, math.log10(top * (1 - 1e-4)), n_grid),
+        # w = 0 (z = 1) is on the design grid: the plant's zero at s = 0 makes S(1) = 1 and
+        # KS(1) = K_d(1), and a controller whose slow unstable pole lies below the grid's first
+        # point has its ||KS|| peak there (seen: 3006.5 at w = 0 against 2999.7 on a grid from
+        # 1e-2 rad/s, on the paper's vehicle at ks_max = 3000)
+        self.grid = np.unique(np.concatenate([[0.0], np.logspace(-2, math.log10(top * (1 - 1e-4)), n_grid),
                                               top * np.linspace(0.6, 1 - 1e-4, 40)]))
         self.dense_w = _dense_grid(spec.ts, n_dense)
         self.dense_w = self.dense_w[self.dense_w < top * (1 - 1e-9)]
@@ -819,11 +831,26 @@ def _slsqp(ctx, theta0, w, ks_max, maxiter=150, band=math.log(4.0)):
     return best[0], best[1]
 
 
+#: Relative offsets of the grid points added around each peak frequency (:func:`_refine`).  A peak
+#: that moved by a relative delta since it was located is sampled within delta + 1e-3 of its
+#: frequency; the grid value is then below the peak by about (delta w)^2 |S''| / 2, which is what
+#: lets the convergence stage settle the worst case to 1e-7 rather than 1e-4 (offsets of 1e-2 only).
+PEAK_NEIGHBOURS = (0.97, 0.99, 0.997, 0.999, 1.0, 1.001, 1.003, 1.01, 1.03)
+#: The convergence stage (:func:`_converge`) stops when no coefficient moves by more than this,
+#: relative to the solver's scale of the coefficients, between two rounds ...
+CONVERGE_STEP = 1e-7
+#: ... or after this many rounds.
+CONVERGE_ROUNDS = 10
+#: A certified worst case within this relative excess of the design's grid value agrees with it
+#: (the grid misses a peak's top by about that much); beyond it, the worst point joins the design set.
+CERTIFY_AGREEMENT = 2e-3
+
+
 def _refine(ctx, theta, w):
     """Grid w plus the peak frequencies of |S| (every design plant) and |KS| (nominal).
 
     Peaks from :func:`derive.lti.hinf_norm` and from the dense unit-circle
-    grid, with neighbours.
+    grid, with neighbours (:data:`PEAK_NEIGHBOURS`).
     """
     K = controller_ss(theta, ctx.struct, ctx.w0)
     Km = _controller_matrices(K, ctx.spec)
@@ -842,8 +869,32 @@ def _refine(ctx, theta, w):
     new = [w]
     for f in fs:
         if math.isfinite(f) and f > 0:
-            new.append(np.clip(f * np.array([0.97, 0.99, 1.0, 1.01, 1.03]), 1e-3, top))
+            new.append(np.clip(f * np.array(PEAK_NEIGHBOURS), 1e-3, top))
     return np.unique(np.concatenate(new))
+
+
+def _converge(ctx, theta, w, budget):
+    """(theta, grid value, grid, rounds): the design converged on its own peaks.
+
+    Each round refines the grid at the current design's peaks (:func:`_refine`) and re-solves
+    (:func:`_slsqp`), until no coefficient moves by more than :data:`CONVERGE_STEP` (relative to
+    |theta_i| + 1e-2 max |theta|) or :data:`CONVERGE_ROUNDS` rounds.  The search before it stops
+    on its value's progress (1e-4), which a flat optimum reaches far from its minimum; this stage
+    stops on the coefficients, so two searches that reach the same valley end at the same design.
+    """
+    cur = np.asarray(theta, float)
+    val = math.inf
+    scale = np.abs(cur) + 1e-2 * max(1.0, float(np.max(np.abs(cur))))
+    for k in range(CONVERGE_ROUNDS):
+        w = _refine(ctx, cur, w)
+        new, v = _slsqp(ctx, cur, w, budget)
+        if new is None:
+            break
+        step = float(np.max(np.abs(new - cur) / scale))
+        cur, val = new, v
+        if step <= CONVERGE_STEP:
+            return cur, val, w, k + 1
+    return cur, val, w, CONVERGE_ROUNDS
 
 
 def _seed_candidates(ctx):
@@ -988,7 +1039,7 @@ def _sampled_design(ctx, ks_max, theta0, n_seeds, rounds, max_added, verbose):
             break
         if wc.stable and not meets_budget(wc.KS_inf, ks_max):
             budget *= ks_max / wc.KS_inf * (1 - 1e-4)   # the grid missed part of the KS peak
-        elif wc.stable and wc.S_inf <= math.exp(val) * (1 + 2e-3):
+        elif wc.stable and wc.S_inf <= math.exp(val) * (1 + CERTIFY_AGREEMENT):
             break
         else:
             worst = _plant_by_name(ctx, wc.S_plant)
@@ -1002,6 +1053,24 @@ def _sampled_design(ctx, ks_max, theta0, n_seeds, rounds, max_added, verbose):
         th, val = new, v
     ok = [e for e in seen if good(e[0])]
     wc, table, th, val = min(ok, key=lambda e: e[0].S_inf) if ok else seen[-1]
+    if good(wc):
+        # converge on the design's own peaks at the requested budget (not the certificate loop's
+        # corrected one, which its path decides), and keep the result where it certifies no worse
+        # than CERTIFY_AGREEMENT allows; a grid that missed part of the ||KS|| peak gets the
+        # certificate loop's budget correction, once
+        conv_budget = ks_max
+        for _ in range(2):
+            th2, v2, w, _n = _converge(ctx, th, w, conv_budget)
+            if not math.isfinite(v2):
+                break
+            wc2, table2 = certify_sampled(controller_ss(th2, ctx.struct, ctx.w0), ctx, margins=False)
+            if good(wc2):
+                if wc2.S_inf <= wc.S_inf * (1 + CERTIFY_AGREEMENT):
+                    wc, table, th, val = wc2, table2, th2, v2
+                break
+            if not (wc2.stable and not meets_budget(wc2.KS_inf, ks_max)):
+                break
+            conv_budget *= ks_max / wc2.KS_inf * (1 - 1e-4)
     K = controller_ss(th, ctx.struct, ctx.w0)
     if wc.stable:
         dm_c, dm_b = _disk_margins(_plant_by_name(ctx, wc.S_plant), discrete_controller(K, ctx.spec), ctx.spec.ts,
