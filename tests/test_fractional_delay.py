@@ -14,6 +14,7 @@ from derive.errors import InputError
 from derive.lti import closed_loop_matrix
 from derive.lti.sampling import delay_states, split_delay, zoh_delayed
 from derive.loadbox import load_box_of
+from mismatch import claim, known_mismatch
 from validate.cli import main
 
 PS = load_parameters()
@@ -141,6 +142,21 @@ def test_order2_design_for_the_board_delay_meets_its_bar(tmp_path, capsys):
         kz = np.array([(Ck @ np.linalg.solve(zi * np.eye(Ak.shape[0]) - Ak, Bk))[0, 0] + Dk[0, 0] for zi in zz[::10]])
         worst = max(worst, float(np.max(np.abs(1.0 / (1.0 + gp * kz)))))
     assert worst <= 3.15
+
+
+@pytest.mark.slow
+@known_mismatch("the order-2 optimum of the sampled program at Ts = 5 ms, 0.7 ms of computation delay, "
+                "nominal ||KS||inf <= 3000 V/rad is 2.857: 7 of the 8 best seeds end there (the eighth at "
+                "5.41), and so do Tustin prewarped at 7 rad/s and ZOH; the bar 2.85 is met from about "
+                "3005 V/rad (2.852 at 3005, 2.847 at 3010)")
+def test_order2_design_at_5ms_for_the_board_delay_meets_its_bar():
+    # bar: the same design as the 10 ms one at Ts = 5 ms, worst-case ||S||inf over the box <= 2.85
+    from synth.fixed.sampled import SampledContext, sampled_design, sampled_spec
+    d = sampled_design(SampledContext(PS, sampled_spec(0.005, compute_delay=0.0007), order=2), 3000.0)
+    assert d.certified and d.worst_case.KS_inf <= 3000.0 * (1 + 1e-6)
+    # the design's certified figures hold to 1e-4 across machines (docs/reference/results-json.md)
+    assert d.worst_case.S_inf == pytest.approx(2.8570, rel=1e-4)
+    claim(d.worst_case.S_inf <= 2.85, f"worst-case ||S||inf {d.worst_case.S_inf:.4f} > 2.85")
 
 
 def test_compute_delay_flag_errors(capsys):
