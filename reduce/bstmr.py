@@ -14,6 +14,17 @@ truncation (Desai & Pal 1984; Green 1988; Safonov & Chiang 1988):
 - the stochastic singular values ``sigma_i = sqrt(lambda_i(P Q))`` lie in
   [0, 1); square-root balanced truncation keeps the ``order - n_u`` largest.
 
+Keeping the digits of the small sigma_i.  The Riccati equation of Q is ill conditioned when the
+stable part is regularised (R = beta^2 small makes C^T R^-1 C large): the Schur solution of
+``scipy.linalg.solve_continuous_are`` has a backward residual of 1e-15 yet moves sigma_6 = 7.6e-4
+of the own vehicle's RH-inf controller by 5e-4 relative for a 1e-12 change of the controller, and
+a factor of Q from its eigendecomposition loses what is left (1e-3 between two BLAS kernels).
+Therefore (as SLICOT's AB09HY does) Q is refined by Newton (Kleinman) steps, each a Lyapunov
+solve, and its factor is not taken from Q: Q is the observability Gramian of (A, C_Q),
+``C_Q = R^{-1/2} (C - B_W^T Q)``, so Hammarling's method (SLICOT SB03OD, :func:`obsv_factor`)
+computes ``Lo`` with ``Q = Lo Lo^T`` directly, semidefinite by construction.  The same sigma_6
+then agrees to 6e-6 between kernels and inputs, and sigma_7 = 5.5e-12 to 1e-5.
+
 Relative error bound (Green 1988), on the stable part:
 
     ||G_s^{-1} (G_s - G_s,r)||_inf <= prod_{i > k} (1 + sigma_i)/(1 - sigma_i) - 1.
@@ -27,6 +38,9 @@ paper's R15 has D = -45291 and needs no regularisation.
 
 References
 ----------
+D. L. Kleinman, "On an iterative technique for Riccati equation computations", IEEE TAC 13
+(1968) 114-115.  S. J. Hammarling, "Numerical solution of the stable, non-negative definite
+Lyapunov equation", IMA J. Numer. Anal. 2 (1982) 303-323.
 U. B. Desai, D. Pal, "A transformation approach to stochastic model
 reduction", IEEE TAC 29 (1984) 1097-1100.  M. Green, "A relative error bound
 for balanced stochastic truncation", IEEE TAC 33 (1988) 961-965.
@@ -42,11 +56,15 @@ import scipy.linalg
 from derive.errors import AssumptionError, ReductionError
 from derive.lti import hinf_norm
 from ._common import unstable_poles
-from .balanced import ctrb_factor, psd_factor, sqrt_balanced_truncation
+from .balanced import ctrb_factor, obsv_factor, sqrt_balanced_truncation
 from .balancmr import stable_part_reduction
 from .result import ReductionResult
 
-__all__ = ["bstmr", "stochastic_gramians", "relative_error_bound"]
+__all__ = ["bstmr", "stochastic_gramians", "phase_output", "riccati_residual", "relative_error_bound"]
+
+#: At most this many Newton steps refine the Riccati solution (each stops the refinement when it
+#: does not lower the residual; quadratic convergence from the Schur solution needs one or two).
+NEWTON_STEPS = 3
 
 
 def relative_error_bound(sigma_truncated):
@@ -58,7 +76,8 @@ def relative_error_bound(sigma_truncated):
 
 
 def stochastic_gramians(gs, beta=0.0):
-    """``P, Q = stochastic_gramians(gs, beta=0.0)`` of a stable SISO ``gs`` (see module doc)."""
+    """``Lc, P, Q = stochastic_gramians(gs, beta=0.0)`` of a stable SISO ``gs`` (see module doc;
+    Q refined by Newton steps)."""
     A, B, C, D = (np.asarray(m, dtype=float) for m in (gs.A, gs.B, gs.C, gs.D))
     R = D @ D.T + beta ** 2 * np.eye(D.shape[0])
     if np.linalg.cond(R) > 1e12 or R[0, 0] <= 0:
@@ -74,8 +93,50 @@ def stochastic_gramians(gs, beta=0.0):
         raise AssumptionError(
             f"bstmr: the phase-matrix Riccati equation has no stabilising solution ({exc}); "
             f"G_s(jw) G_s(-jw) + beta^2 must be > 0 on the imaginary axis") from None
+    X = _newton_refine(AW, BW @ Ri @ BW.T, C.T @ Ri @ C, 0.5 * (X + X.T))
     Q = -0.5 * (X + X.T)
     return Lc, P, Q
+
+
+def riccati_residual(A, S, W, X):
+    """Backward residual of ``A^T X + X A - X S X - W = 0``: ``||F||_F`` relative to the sum of the
+    terms' norms (what rounding each term to eps makes of F)."""
+    F = A.T @ X + X @ A - X @ S @ X - W
+    scale = np.linalg.norm(W) + 2 * np.linalg.norm(A) * np.linalg.norm(X) + np.linalg.norm(X @ S @ X)
+    return F, float(np.linalg.norm(F) / max(scale, np.finfo(float).tiny))
+
+
+def _newton_refine(A, S, W, X):
+    """Newton (Kleinman) steps on ``A^T X + X A - X S X - W = 0`` from X: each solves the Lyapunov
+    equation of the closed loop ``A - S X`` for the correction; a step that does not lower the
+    residual (or whose closed loop is not stable: the stabilising solution's is) is not taken."""
+    F, r = riccati_residual(A, S, W, X)
+    for _ in range(NEWTON_STEPS):
+        Ak = A - S @ X
+        if not np.max(np.linalg.eigvals(Ak).real) < 0:
+            break
+        try:
+            D = scipy.linalg.solve_continuous_lyapunov(Ak.T, -F)
+        except (np.linalg.LinAlgError, ValueError):
+            break
+        Xn = X + 0.5 * (D + D.T)
+        Fn, rn = riccati_residual(A, S, W, Xn)
+        if not rn < r:
+            break
+        X, F, r = Xn, Fn, rn
+    return X
+
+
+def phase_output(gs, beta, P, Q):
+    """``C_Q = phase_output(gs, beta, P, Q)``: Q is the observability Gramian of (A, C_Q).
+
+    The Riccati equation of Q is ``A^T Q + Q A + C_Q^T C_Q = 0`` with
+    ``C_Q = R^{-1/2} (C - B_W^T Q)``, ``R = D D^T + beta^2``, ``B_W = P C^T + B D^T``.
+    """
+    B, C, D = (np.asarray(m, dtype=float) for m in (gs.B, gs.C, gs.D))
+    R = D @ D.T + beta ** 2 * np.eye(D.shape[0])
+    BW = P @ C.T + B @ D.T
+    return np.linalg.solve(np.linalg.cholesky(R), C - BW.T @ Q)
 
 
 def _peak(g):
@@ -112,7 +173,7 @@ def bstmr(sys, order, eps=None, beta=None):
         if gs.nstates == 0:
             return gs, np.zeros(0), 0.0, {}
         Lc, P, Q = stochastic_gramians(gs, b)
-        Lo = psd_factor(Q, "bstmr: phase-matrix observability Gramian Q")
+        Lo = obsv_factor(np.asarray(gs.A, dtype=float), phase_output(gs, b, P, Q))
         gs_r, sigma = sqrt_balanced_truncation(gs, k, Lc, Lo, who="bstmr")
         return gs_r, sigma, relative_error_bound(sigma[k:]), {}
 

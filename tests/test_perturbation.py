@@ -62,6 +62,33 @@ def test_reductions_of_r15_keep_their_verdicts_under_rounding(r15, method, order
             assert np.allclose(s1[big], s0[big], rtol=1e-4)
 
 
+@pytest.mark.slow
+def test_stochastic_singular_values_of_the_own_vehicles_design_under_rounding():
+    # the reductions of the own vehicle start from its RH-inf design, whose stable part is strictly
+    # proper: bstmr regularises it (R = beta^2), and the Riccati equation of Q is ill conditioned.
+    # Its sigma_6 = 7.6e-4 moved by 5e-4 relative for a 1e-12 change of the controller (and by
+    # 1.5e-3 between two BLAS kernels) while Q came from the Schur solution and its factor from
+    # Q's eigendecomposition; every sigma far above n eps sigma_1 must hold the schema's 1e-4
+    from pathlib import Path
+
+    from synth.riccati import synthesize_riccati
+    from synth.weights import default_weights
+    ps = load_parameters(Path(__file__).parent / "data" / "small_vehicle.toml")
+    G = linear_plant(ps.nominal, "nominal").ss
+    K = synthesize_riccati(G, default_weights(ps), plant_name="nominal").controller
+    _, res0 = reduce(K, 5, method="bstmr")
+    assert res0.regularisation > 0
+    s0 = np.array(res0.singular_values)
+    big = s0 > 1e-6 * s0[0]
+    assert np.sum(big) == s0.size - 1          # sigma_7 ~ 5e-12 is compared by the bound below only
+    for seed in SEEDS:
+        _, res1 = reduce(_perturbed(K, seed), 5, method="bstmr")
+        s1 = np.array(res1.singular_values)
+        assert np.allclose(s1[big], s0[big], rtol=1e-4)
+        assert np.all(np.abs(s1 - s0) <= 1e-4 * s0[0])
+        assert res1.error_bound == pytest.approx(res0.error_bound, rel=1e-4)
+
+
 @pytest.fixture(scope="module")
 def cases():
     return [(c.name, linear_plant(c.parameters, c.name).ss) for c in load_parameters().cases]

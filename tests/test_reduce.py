@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from derive.controllers import paper_controller
 from derive.errors import AssumptionError, InputError, ReductionError
+from derive.lti import hinf_norm
 from reduce import (METHODS, balancmr, bstmr, frequency_domain_gramians, ncfmr, reduce, stabsep,
                     zhou, zilouchian)
 from reduce.balanced import ctrb_factor, hankel_singular_values, obsv_factor
@@ -181,6 +182,26 @@ def test_bstmr_regularises_strictly_proper_stable_part():
     assert "regularised" in res.bound_kind
     with pytest.raises(ReductionError, match=r"beta: expected a finite number >= 0 but found -1"):
         bstmr(sys, 4, beta=-1.0)
+
+
+def test_bstmr_phase_gramian_is_a_refined_riccati_solution_and_its_factor_reproduces_it():
+    # Q solves A_W^T X + X A_W - X S X - W = 0 (X = -Q) to a backward residual of n eps after the
+    # Newton steps, and the factor computed from the Lyapunov form (A, C_Q) is a factor of Q: the
+    # strictly proper stable part is regularised (R = beta^2), the ill-conditioned case
+    from reduce.bstmr import phase_output, riccati_residual
+    eps = np.finfo(float).eps
+    for seed in range(4):
+        g = random_system(30 + seed, 6, 0, stable_d=False)
+        beta = 1e-3 * hinf_norm(g)[0]
+        Lc, P, Q = stochastic_gramians(g, beta)
+        A, B, C = (np.asarray(M, float) for M in (g.A, g.B, g.C))
+        R = float(g.D[0, 0]) ** 2 + beta ** 2
+        BW = P @ C.T + B * float(g.D[0, 0])
+        AW = A - BW @ C / R
+        _, r = riccati_residual(AW, BW @ BW.T / R, C.T @ C / R, -Q)
+        assert r <= 10 * A.shape[0] * eps
+        Lo = obsv_factor(A, phase_output(g, beta, P, Q))
+        assert np.linalg.norm(Lo @ Lo.T - Q) <= 1e-8 * np.linalg.norm(Q)
 
 
 def test_bstmr_phase_gramian_is_psd():
