@@ -24,7 +24,7 @@ import slycot
 
 from derive.errors import ReductionError
 
-__all__ = ["ctrb_factor", "obsv_factor", "psd_factor", "sqrt_balanced_truncation",
+__all__ = ["ctrb_factor", "obsv_factor", "sqrt_balanced_truncation",
            "hankel_singular_values"]
 
 
@@ -78,24 +78,6 @@ def _gramian_factor(A, C, who):
     Cw = _square_factor(C, n)
     U, scale, _ = slycot.sb03od(n, p if p <= n else n, A.copy(), np.zeros((n, n)), Cw, "C", trans="N")
     return np.triu(U[:n, :n]).T / scale
-
-
-def psd_factor(X, who="Gramian"):
-    """``L = psd_factor(X)``: X = L L^T for a symmetric positive semidefinite X.
-
-    Eigenvalues below ``-1e-8 * max eigenvalue`` are an error (X is not
-    semidefinite: an assumption of the method failed); smaller negative ones
-    (rounding) are set to 0.
-    """
-    X = 0.5 * (X + X.T)
-    if X.size == 0:
-        return np.zeros((0, 0))
-    w, V = np.linalg.eigh(X)
-    top = max(float(np.max(np.abs(w))), np.finfo(float).tiny)
-    if np.min(w) < -1e-8 * top:
-        raise ReductionError(f"{who}: expected a positive semidefinite matrix but found the "
-                             f"eigenvalue {np.min(w):.3g} (largest {top:.3g})")
-    return V * np.sqrt(np.clip(w, 0.0, None))[None, :]
 
 
 def hankel_singular_values(Lc, Lo):

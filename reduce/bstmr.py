@@ -18,12 +18,12 @@ Keeping the digits of the small sigma_i.  The Riccati equation of Q is ill condi
 stable part is regularised (R = beta^2 small makes C^T R^-1 C large): the Schur solution of
 ``scipy.linalg.solve_continuous_are`` has a backward residual of 1e-15 yet moves sigma_6 = 7.6e-4
 of the own vehicle's RH-inf controller by 5e-4 relative for a 1e-12 change of the controller, and
-a factor of Q from its eigendecomposition loses what is left (1e-3 between two BLAS kernels).
+a factor of Q from its eigendecomposition loses what is left (1.5e-3 between two BLAS kernels).
 Therefore (as SLICOT's AB09HY does) Q is refined by Newton (Kleinman) steps, each a Lyapunov
 solve, and its factor is not taken from Q: Q is the observability Gramian of (A, C_Q),
 ``C_Q = R^{-1/2} (C - B_W^T Q)``, so Hammarling's method (SLICOT SB03OD, :func:`obsv_factor`)
 computes ``Lo`` with ``Q = Lo Lo^T`` directly, semidefinite by construction.  The same sigma_6
-then agrees to 6e-6 between kernels and inputs, and sigma_7 = 5.5e-12 to 1e-5.
+then agrees to 6e-6 between kernels and inputs, and sigma_7 = 5.5e-12 to 2e-5.
 
 Relative error bound (Green 1988), on the stable part:
 

@@ -41,8 +41,10 @@ coefficients move by 3e-3 and other figures, ||T|| and each load case's
 ||S||, by 2e-4 to 3e-3).  A search stopped short therefore ends at a point that its
 path (seeds, warm start, the rounding of a BLAS kernel) decides; the design
 ends with a convergence stage (:func:`_converge`) that refines and re-solves
-until the coefficients stop moving, so the design is the valley's minimum,
-whatever path reached it.
+until the coefficients stop moving, so two searches that reach the same
+valley end at the same design (the paper's front under four BLAS kernels:
+certified worst-case figures within 4.3e-5 of each other, the recommended
+point's within 1e-6; before, 1.9e-4, and 2.7e-3 per load case).
 
 Certification (:func:`certify_sampled`) does not trust the design grid: the
 controller is re-sampled with :func:`control.sample_system`, every load case
@@ -833,8 +835,9 @@ def _slsqp(ctx, theta0, w, ks_max, maxiter=150, band=math.log(4.0)):
 
 #: Relative offsets of the grid points added around each peak frequency (:func:`_refine`).  A peak
 #: that moved by a relative delta since it was located is sampled within delta + 1e-3 of its
-#: frequency; the grid value is then below the peak by about (delta w)^2 |S''| / 2, which is what
-#: lets the convergence stage settle the worst case to 1e-7 rather than 1e-4 (offsets of 1e-2 only).
+#: frequency; the grid value is then below the peak by about (delta w)^2 |S''| / 2, so the grid's
+#: value of a converged design is its exact worst case (the paper's front: worst-case ||S|| within
+#: 1e-8 between two BLAS kernels).
 PEAK_NEIGHBOURS = (0.97, 0.99, 0.997, 0.999, 1.0, 1.001, 1.003, 1.01, 1.03)
 #: The convergence stage (:func:`_converge`) stops when no coefficient moves by more than this,
 #: relative to the solver's scale of the coefficients, between two rounds ...
