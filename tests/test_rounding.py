@@ -119,6 +119,30 @@ def test_compare_results_singular_values_at_their_rounding_level():
     assert [p for p, _ in compare_results(a, c)] == ["reductions/z2/singular_values/1"]
 
 
+def test_compare_results_realisations_normwise():
+    # a similarity transformation T computed in floating point perturbs T A T^-1 by about
+    # eps cond(T) ||A|| in norm: a small entry of a matrix with large ones moves relative to the norm
+    rng = np.random.default_rng(5)
+    A = np.diag([-3.0e4, -2.0, -0.5]) + rng.normal(size=(3, 3))
+    T = np.eye(3) + 0.1 * rng.normal(size=(3, 3))
+    Ti = np.linalg.inv(T)
+    B, C, D = np.ones((3, 1)), np.array([[3.0e4, 6.9, 0.2274]]), np.zeros((1, 1))
+
+    def rec(A_, B_, C_):
+        return {"controllers": {"reduced:x": {"controller": {"A": A_.tolist(), "B": B_.tolist(), "C": C_.tolist(),
+                                                             "D": D.tolist()}}}}
+    a = rec(T @ A @ Ti, T @ B, C @ Ti)
+    b = rec(T @ A @ Ti + 1e-9 * 3e4 * rng.uniform(-1, 1, (3, 3)), T @ B, (C + np.array([[0, 0, 2.4e-5]])) @ Ti)
+    assert compare_results(a, b) == []
+    # beyond the row's rtol of the norm, an entry is a difference; outside a state-space record, the
+    # same numbers are compared one by one
+    c = rec(T @ A @ Ti, T @ B, (C + np.array([[0, 0, 10.0]])) @ Ti)
+    assert {p.rsplit("/", 2)[0] for p, _ in compare_results(a, c)} == {"controllers/reduced:x/controller/C"}
+    plain = {"controllers": {"reduced:x": {"values": [[3.0e4, 0.2274]]}}}
+    moved = {"controllers": {"reduced:x": {"values": [[3.0e4, 0.2274 + 2.4e-5]]}}}
+    assert [p for p, _ in compare_results(plain, moved)] == ["controllers/reduced:x/values/0/1"]
+
+
 def test_compare_results_nearly_double_poles_by_their_mean_and_spread():
     # a nearly defective pair of a non-normal matrix: a perturbation of norm d ||A|| moves its
     # members by ~M d ||A|| / sqrt|c| and their mean by ~d ||A|| (Stewart & Sun 1990, ch. V); a

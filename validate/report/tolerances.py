@@ -15,6 +15,12 @@ through the computation by its conditioning.  What is promised across machines:
   relative ``rtol`` of the larger magnitude, or absolute ``atol``, whichever is larger;
   a reduction's singular values that carry a finite ``rounding_level`` (the Zilouchian
   reading: eigenvalues of P Q) agree in sigma^2 within twice its square;
+* the matrices of a state-space record (a dict with keys ``A``, ``B``, ``C``, ``D``) are compared
+  entry by entry against their row's rtol of the larger of the two matrices' largest entries (or
+  the row's own rule, whichever allows more): a realisation is computed by similarity
+  transformations whose rounding is bounded in norm, not entry by entry (the own vehicle's bstmr5
+  reduction: an entry 0.2274 of a C whose largest is 30464 moved by 2.4e-5 between two BLAS
+  kernels, 8e-10 of the norm, while the two controllers' responses agree to 1.8e-8);
 * a list of poles (key ``poles``, rows ``[re, im]``) is compared pole by pole, except where poles
   lie within :data:`CLUSTER_RTOL` of each other: such a cluster (a nearly double pair, real or
   complex) is compared by its mean and its spread (the mean squared distance of its members from
@@ -159,6 +165,32 @@ def _singular_values(a, b, path, out):
                                                    f"{rl:.3g}^2, or rtol {rtol:g}; {kind})"))
 
 
+def _is_matrix(x):
+    return (isinstance(x, list) and all(isinstance(r, list) for r in x) and len({len(r) for r in x}) <= 1
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool) for r in x for v in r))
+
+
+def _state_space(a, b):
+    return all(k in a and k in b and _is_matrix(a[k]) and _is_matrix(b[k]) for k in "ABCD")
+
+
+def _matrix(a, b, path, out):
+    """A realisation's matrix: each entry within the row's rtol of the larger matrix's largest entry
+    (normwise rounding of similarity transformations), or within the row's own rule."""
+    if [len(r) for r in a] != [len(r) for r in b]:
+        out.append((path, f"shapes differ: {len(a)} rows != {len(b)} rows or their lengths"))
+        return
+    rtol, atol, kind = tolerance_for(f"{path}/0/0")
+    top = max([abs(float(v)) for r in a + b for v in r] or [0.0])
+    for i, (ra, rb) in enumerate(zip(a, b)):
+        for j, (x, y) in enumerate(zip(ra, rb)):
+            x, y = float(x), float(y)
+            allowed = max(atol, rtol * max(abs(x), abs(y)), rtol * top)
+            if not abs(x - y) <= allowed:
+                out.append((f"{path}/{i}/{j}", f"{x!r} != {y!r} (|diff| {abs(x - y):.3g}; allowed {allowed:.3g}: "
+                                               f"rtol {rtol:g} of the matrix's largest entry {top:.3g}; {kind})"))
+
+
 def _is_pole_list(x):
     return isinstance(x, list) and all(isinstance(r, list) and len(r) == 2 and
                                        all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in r)
@@ -219,7 +251,11 @@ def _compare(a, b, path, out):
             return
         rounding = ("singular_values" in a and isinstance(a.get("rounding_level"), float)
                     and math.isfinite(a["rounding_level"]) and math.isfinite(b["rounding_level"]))
+        realisation = _state_space(a, b)
         for k in a:
+            if realisation and k in "ABCD" and len(k) == 1:
+                _matrix(a[k], b[k], f"{path}/{k}" if path else k, out)
+                continue
             if k == "singular_values" and rounding:
                 _singular_values(a, b, path, out)
                 continue
