@@ -975,7 +975,10 @@ def sampled_design(ctx, ks_max, theta0=None, n_seeds=2, rounds=4, max_added=3, v
     ``n_seeds`` seeds; then certifies (:func:`certify_sampled`).  When the
     certified worst point of the box lies off the design set and exceeds the
     design value, it is added to the design set and the design repeated (at
-    most ``max_added`` times).
+    most ``max_added`` times).  The best certified design is then converged on
+    its own peaks at ``ks_max`` (:func:`_converge`) and certified again; the
+    converged design is kept where it certifies within :data:`CERTIFY_AGREEMENT`
+    of the one it started from.
 
     Raises
     ------
