@@ -757,6 +757,18 @@ def _rows(ctx, theta, w, G):
     return logS.ravel(), gS.reshape(-1, theta.size), logKS, gKS
 
 
+def _theta_scale(theta):
+    """The solver's scale of the coefficients: |theta_i| + 1e-2 max(1, max |theta|)."""
+    theta = np.asarray(theta, float)
+    return np.abs(theta) + 1e-2 * max(1.0, float(np.max(np.abs(theta))))
+
+
+def _corrected_budget(budget, ks_certified, ks_max):
+    """The grid budget lowered by the certified excess of ||KS||inf over ks_max (less 1e-4): the
+    grid missed part of the ||KS|| peak."""
+    return budget * ks_max / ks_certified * (1 - 1e-4)
+
+
 def _slsqp(ctx, theta0, w, ks_max, maxiter=150, band=math.log(4.0)):
     """One SLSQP solve on grid w; returns the best strictly stable iterate meeting the grid budget.
 
@@ -767,7 +779,7 @@ def _slsqp(ctx, theta0, w, ks_max, maxiter=150, band=math.log(4.0)):
     G = _plant_responses(plants, w, ctx.spec.ts)
     theta0 = np.asarray(theta0, float)
     npar = theta0.size
-    scale = np.abs(theta0) + 1e-2 * max(1.0, float(np.max(np.abs(theta0))))
+    scale = _theta_scale(theta0)
     lks = math.log(ks_max * (1 - 1e-4))
     lrho = -STABILITY_RATE * ctx.spec.ts
     cache = {}
@@ -887,7 +899,7 @@ def _converge(ctx, theta, w, budget):
     """
     cur = np.asarray(theta, float)
     val = math.inf
-    scale = np.abs(cur) + 1e-2 * max(1.0, float(np.max(np.abs(cur))))
+    scale = _theta_scale(cur)
     for k in range(CONVERGE_ROUNDS):
         w = _refine(ctx, cur, w)
         new, v = _slsqp(ctx, cur, w, budget)
@@ -1044,7 +1056,7 @@ def _sampled_design(ctx, ks_max, theta0, n_seeds, rounds, max_added, verbose):
         if k == max_added:
             break
         if wc.stable and not meets_budget(wc.KS_inf, ks_max):
-            budget *= ks_max / wc.KS_inf * (1 - 1e-4)   # the grid missed part of the KS peak
+            budget = _corrected_budget(budget, wc.KS_inf, ks_max)   # the grid missed part of the KS peak
         elif wc.stable and wc.S_inf <= math.exp(val) * (1 + CERTIFY_AGREEMENT):
             break
         else:
@@ -1076,7 +1088,7 @@ def _sampled_design(ctx, ks_max, theta0, n_seeds, rounds, max_added, verbose):
                 break
             if not (wc2.stable and not meets_budget(wc2.KS_inf, ks_max)):
                 break
-            conv_budget *= ks_max / wc2.KS_inf * (1 - 1e-4)
+            conv_budget = _corrected_budget(conv_budget, wc2.KS_inf, ks_max)
     K = controller_ss(th, ctx.struct, ctx.w0)
     if wc.stable:
         dm_c, dm_b = _disk_margins(_plant_by_name(ctx, wc.S_plant), discrete_controller(K, ctx.spec), ctx.spec.ts,

@@ -253,7 +253,7 @@ def _compare(a, b, path, out):
                     and math.isfinite(a["rounding_level"]) and math.isfinite(b["rounding_level"]))
         realisation = _state_space(a, b)
         for k in a:
-            if realisation and k in "ABCD" and len(k) == 1:
+            if realisation and k in ("A", "B", "C", "D"):
                 _matrix(a[k], b[k], f"{path}/{k}" if path else k, out)
                 continue
             if k == "singular_values" and rounding:
