@@ -35,13 +35,14 @@ import tempfile
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 import sympy as sp
 
 from . import mechanics
 from .mechanics import equations_of_motion
 
 __all__ = ["dynamics_function", "disturbed_dynamics_function", "clamped_dynamics_function", "clamped_rhs", "sympy_to_casadi",
-           "rk4_hold_function"]
+           "rk4_hold_function", "BufferedFunction"]
 
 _CASADI_MODULE = {"sin": ca.sin, "cos": ca.cos, "tan": ca.tan, "sqrt": ca.sqrt, "exp": ca.exp,
                   "Abs": ca.fabs, "sign": ca.sign}
@@ -181,3 +182,34 @@ def rk4_hold_function(h, substeps, name="flywheel_bike_rk4_hold", clamped=False)
     if h is None:
         return ca.Function(name, [x, u, p, hs], [xk], ["x", "u", "p", "h"], ["x_next"])
     return ca.Function(name, [x, u, p], [xk], ["x", "u", "p"], ["x_next"])
+
+
+class BufferedFunction:
+    """``f = BufferedFunction(F)``; ``y = f(x, u, p)``: a casadi.Function of dense inputs and a dense
+    first output, evaluated through its evaluation buffer (``casadi.Function.buffer``).
+
+    The same evaluation as ``F(x, u, p)`` (CasADi's virtual machine or the compiled code, on the
+    same numbers), without the conversion of every argument to a ``casadi.DM`` and back: about
+    0.2 us of overhead a call instead of some 40 us, which decides the cost of a loop that calls
+    a small function once per sample from Python.  Scalars broadcast into their input; the output
+    is a new 1-D float array.
+    """
+
+    def __init__(self, fn):
+        if not isinstance(fn, ca.Function):
+            raise TypeError(f"expected a casadi.Function but found {type(fn).__name__}")
+        self.function = fn
+        self._args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self._out = np.zeros(fn.nnz_out(0))
+        self._buffer, self._eval = fn.buffer()
+        for i, a in enumerate(self._args):
+            self._buffer.set_arg(i, memoryview(a))
+        self._buffer.set_res(0, memoryview(self._out))
+
+    def __call__(self, *args):
+        if len(args) != len(self._args):
+            raise TypeError(f"{self.function.name()}: expected {len(self._args)} arguments but found {len(args)}")
+        for slot, v in zip(self._args, args):
+            slot[...] = np.reshape(v, -1) if np.ndim(v) else v
+        self._eval()
+        return self._out.copy()

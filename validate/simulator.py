@@ -74,7 +74,7 @@ import casadi as ca
 import control as ct
 import numpy as np
 
-from derive.casadi_model import disturbed_dynamics_function, rk4_hold_function
+from derive.casadi_model import BufferedFunction, disturbed_dynamics_function, rk4_hold_function
 from derive.errors import InputError, SystemTypeError
 from derive.io import progress
 from derive.linearize import linear_plant
@@ -593,13 +593,15 @@ class ClosedLoopSimulator:
     def _simulate_steps(self, x0, nsamp, P, umax, sensor, record_every):
         """Sample by sample: measure, ``controller.step``, quantise U, hold it over Ts (RK4 substeps)."""
         ctrl, ts, tau, m = self.controller, self.Ts, self.compute_delay, self.substeps
+        # one call a sample from Python: through the functions' evaluation buffers
         if tau >= ts:  # one whole sample: the previous U over the whole period
-            F1, F2 = rk4_hold_function(ts, m), (lambda x, _u, _p: x)
+            F1, F2 = BufferedFunction(rk4_hold_function(ts, m)), (lambda x, _u, _p: x)
         elif tau > 0:
             n1 = max(1, int(round(m * tau / ts)))
-            F1, F2 = rk4_hold_function(tau, n1), rk4_hold_function(ts - tau, max(1, m - n1))
+            F1 = BufferedFunction(rk4_hold_function(tau, n1))
+            F2 = BufferedFunction(rk4_hold_function(ts - tau, max(1, m - n1)))
         else:
-            F = rk4_hold_function(ts, m)
+            F = BufferedFunction(rk4_hold_function(ts, m))
         nb = x0.shape[0]
         noise = sensor.noise(nb, nsamp)
         Xs, Us, states, sat = [], [], [], []

@@ -163,39 +163,56 @@ def simulate_float32(real, tilt, state=None):
     u : ndarray of float32 (V)
     state : ndarray, the final state
     """
-    f = np.float32
-    rows = [[f(v) for v in row] for row in real.sections]
-    L = [[f(v) for v in pair] for pair in real.L.reshape(-1, 2)]
-    aw = real.anti_windup != "none"
-    umax = f(real.u_max)
-    n = real.n_sections
-    s = [[f(0), f(0)] for _ in range(n)] if state is None else [[f(a), f(b)] for a, b in np.asarray(state)]
+    c = _Cascade32(real)
+    s = c.zero_state() if state is None else [[np.float32(a), np.float32(b)] for a, b in np.asarray(state)]
     tilt = np.asarray(tilt, dtype=np.float32)
     out = np.empty(tilt.shape, np.float32)
-    win = [f(0)] * n
     with np.errstate(over="ignore", invalid="ignore"):
         for k, a in enumerate(tilt):
-            if not np.isfinite(a):
-                out[k] = f(0)
-                continue
-            w = f(0) - a
-            for i in range(n):
-                r = rows[i]
-                win[i] = w
-                w = r[8] * w + r[6] * s[i][0] + r[7] * s[i][1]
-            v = w
-            u = umax if v > umax else (-umax if v < -umax else v)
-            dd = u - v
-            for i in range(n):
-                r, (s1, s2) = rows[i], s[i]
-                n1 = r[0] * s1 + r[1] * s2 + r[4] * win[i]
-                n2 = r[2] * s1 + r[3] * s2 + r[5] * win[i]
-                if aw:
-                    n1 = n1 + L[i][0] * dd
-                    n2 = n2 + L[i][1] * dd
-                s[i] = [n1, n2]
-            out[k] = u
+            out[k] = c.sample(a, s)
     return out, np.array(s, np.float32)
+
+
+class _Cascade32:
+    """The section cascade's coefficients as float32 scalars, converted once; :meth:`sample` is one
+    sample of ``flywheel_bike_step`` (:func:`simulate_float32`), updating the state in place."""
+
+    def __init__(self, real):
+        f = np.float32
+        self.rows = [[f(v) for v in row] for row in real.sections]
+        self.L = [[f(v) for v in pair] for pair in real.L.reshape(-1, 2)]
+        self.aw = real.anti_windup != "none"
+        self.umax = f(real.u_max)
+        self.n = real.n_sections
+        self.win = [f(0)] * self.n
+
+    def zero_state(self):
+        return [[np.float32(0), np.float32(0)] for _ in range(self.n)]
+
+    def sample(self, a, s):
+        """u (float32) for the measured tilt ``a`` (float32); ``s`` (list of [s1, s2]) is updated."""
+        f = np.float32
+        if not np.isfinite(a):
+            return f(0)
+        rows, win, n = self.rows, self.win, self.n
+        w = f(0) - a
+        for i in range(n):
+            r = rows[i]
+            win[i] = w
+            w = r[8] * w + r[6] * s[i][0] + r[7] * s[i][1]
+        v = w
+        umax = self.umax
+        u = umax if v > umax else (-umax if v < -umax else v)
+        dd = u - v
+        for i in range(n):
+            r, (s1, s2) = rows[i], s[i]
+            n1 = r[0] * s1 + r[1] * s2 + r[4] * win[i]
+            n2 = r[2] * s1 + r[3] * s2 + r[5] * win[i]
+            if self.aw:
+                n1 = n1 + self.L[i][0] * dd
+                n2 = n2 + self.L[i][1] * dd
+            s[i] = [n1, n2]
+        return u
 
 
 def simulate_float64(real, tilt):
@@ -224,15 +241,16 @@ class Float32Step(ControllerStep):
         self.real = real
         self.Ts = real.ts
         self.u_max = real.u_max
+        self._cascade = _Cascade32(real)
         self.reset()
 
     def reset(self):
-        self._state = None
+        self._s = self._cascade.zero_state()
 
     @property
     def state(self):
-        return np.zeros((self.real.n_sections, 2), np.float32) if self._state is None else self._state
+        return np.array(self._s, np.float32)
 
     def step(self, y):
-        u32, self._state = simulate_float32(self.real, [y], self._state)
-        return float(u32[0])
+        with np.errstate(over="ignore", invalid="ignore"):
+            return float(self._cascade.sample(np.float32(y), self._s))
