@@ -642,3 +642,23 @@ def test_hinf_norm_where_ab13dd_overestimates():
         eigs, size = _mp_hamiltonian_eigs(*balanced, (1 + 2 * rtol) * gamma)
         nearest = min(abs(e.real) for e in eigs)
         assert nearest > mp.mpf(10) ** -12 * size, f"axis eigenvalue: ||G||inf >= (1 + 2 rtol) gamma = {gamma}"
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(0.02, 0.6), st.floats(-2.0, 3.0), st.floats(0.5, 1.5), st.floats(0.5, 1.5))
+def test_zoom_peak_finds_the_resonance_peak_within_its_bracket(zeta, log_wn, left, right):
+    # 1 / (s^2 + 2 zeta wn s + wn^2): peak at wn sqrt(1 - 2 zeta^2), height 1 / (2 zeta sqrt(1 - zeta^2) wn^2)
+    # (zeta < 1/sqrt(2)); any bracket around the peak on which the gain is unimodal
+    from derive.lti.norms import _zoom_peak
+    wn = 10.0 ** log_wn
+    wp = wn * math.sqrt(1 - 2 * zeta * zeta)
+    height = 1.0 / (2 * zeta * math.sqrt(1 - zeta * zeta) * wn * wn)
+    A = np.array([[0.0, 1.0], [-wn * wn, -2 * zeta * wn]])
+    B, C, D = np.array([[0.0], [1.0]]), np.array([[1.0, 0.0]]), np.zeros((1, 1))
+    a, b = wp * (1 - 0.3 * left), wp * (1 + 0.3 * right)
+    g, w = _zoom_peak(A, B, C, D, a, b)
+    assert a <= w <= b
+    # the final bracket (1e-10 b), or the top's flatness: there g = g_p (1 - O((dw / (zeta wp))^2)), so rounding
+    # (eps g) leaves the argmax undecided within about sqrt(eps) zeta wp
+    assert abs(w - wp) <= 1e-10 * b + 10 * math.sqrt(np.finfo(float).eps) * zeta * wp
+    assert g <= height * (1 + 1e-12) and g >= height * (1 - 1e-10)

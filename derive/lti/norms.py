@@ -161,9 +161,30 @@ def _cross_checks(sys_c, A, B, C, D):
     best = max(best, (float(sig[k]), float(w[k])))
     a, b = w[max(k - 1, 0)], w[min(k + 1, w.size - 1)]
     if b > a:
-        r = so.minimize_scalar(lambda x: -float(_gain(A, B, C, D, [x])[0]), bounds=(a, b), method="bounded",
-                               options={"xatol": 1e-10 * b})
-        best = max(best, (float(-r.fun), float(r.x)))
+        best = max(best, _zoom_peak(A, B, C, D, a, b))
+    return best
+
+
+#: Points per round of :func:`_zoom_peak`: each round narrows the bracket by (n - 1) / 2 = 16.
+ZOOM_POINTS = 33
+
+
+def _zoom_peak(A, B, C, D, a, b, xtol=1e-10):
+    """(gain, omega): the largest gain on [a, b], found by evaluating ZOOM_POINTS equally spaced
+    frequencies at a time (one batched response) and narrowing to the two intervals around the
+    best, until the bracket is below ``xtol * b``.  Converges to the maximum of a gain unimodal
+    on [a, b] (the bracket always holds it), as golden-section search does, in about 8 batched
+    evaluations instead of some 40 single ones."""
+    best = (-math.inf, 0.0)
+    lo, hi = float(a), float(b)
+    for _ in range(40):
+        w = np.linspace(lo, hi, ZOOM_POINTS)
+        g = _gain(A, B, C, D, w)
+        k = int(np.argmax(g))
+        best = max(best, (float(g[k]), float(w[k])))
+        lo, hi = float(w[max(k - 1, 0)]), float(w[min(k + 1, w.size - 1)])
+        if hi - lo <= xtol * b:
+            break
     return best
 
 
