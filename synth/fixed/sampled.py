@@ -769,11 +769,31 @@ def _corrected_budget(budget, ks_certified, ks_max):
     return budget * ks_max / ks_certified * (1 - 1e-4)
 
 
-def _slsqp(ctx, theta0, w, ks_max, maxiter=150, band=math.log(4.0)):
+#: Rows of the convergence stage's SLSQP programs (:func:`_slsqp` with ``generate``): |S| within
+#: this factor of the worst, |KS| within it of the budget, at the point the program starts from
+#: and at every solution it returns.
+ROW_BAND = 1.5
+#: At most this many row sets are solved in one such program: each adds the rows its solution
+#: brought within :data:`ROW_BAND`, until none is new.
+ROW_GENERATIONS = 8
+
+
+def _slsqp(ctx, theta0, w, ks_max, maxiter=150, band=math.log(4.0), generate=False):
     """One SLSQP solve on grid w; returns the best strictly stable iterate meeting the grid budget.
 
     Rows of |S| more than a factor exp(``band``) below the current worst are
     left out of this solve (the caller refines and re-solves).
+
+    ``generate=True`` (the convergence stage, which starts next to its solution): the program
+    holds the rows near the active set only, |S| rows within a factor :data:`ROW_BAND` of the
+    worst and |KS| rows within it of the budget; when the solution brings rows outside the set
+    within that band, they join it and the program is solved again from there (constraint
+    generation, at most :data:`ROW_GENERATIONS` sets).  On return every row left out lies more
+    than the band below the solution's worst (or its budget), so the result solves the program
+    of the whole grid, at a cost that grows with the active rows rather than with the grid
+    (the grid grows with every refinement).  Far from a solution (the descent from seeds) the
+    few rows let one solve step much further than the whole program would, into another local
+    optimum (seen: 10.30 instead of 2.857 at Ts = 5 ms): there every row within ``band`` is kept.
     """
     plants = list(ctx.design)
     G = _plant_responses(plants, w, ctx.spec.ts)
@@ -783,6 +803,7 @@ def _slsqp(ctx, theta0, w, ks_max, maxiter=150, band=math.log(4.0)):
     lks = math.log(ks_max * (1 - 1e-4))
     lrho = -STABILITY_RATE * ctx.spec.ts
     cache = {}
+    sel = {}
 
     def ev(zv):
         key = zv[:npar].tobytes()
@@ -795,17 +816,17 @@ def _slsqp(ctx, theta0, w, ks_max, maxiter=150, band=math.log(4.0)):
         return zv[:npar] * scale
 
     def c_s(zv):
-        return zv[-1] - ev(zv)[0][keep]
+        return zv[-1] - ev(zv)[0][sel["s"]]
 
     def c_s_jac(zv):
-        g = ev(zv)[1][keep]
+        g = ev(zv)[1][sel["s"]]
         return np.hstack([-g * scale[None, :], np.ones((g.shape[0], 1))])
 
     def c_ks(zv):
-        return lks - ev(zv)[2]
+        return lks - ev(zv)[2][sel["ks"]]
 
     def c_ks_jac(zv):
-        g = ev(zv)[3]
+        g = ev(zv)[3][sel["ks"]]
         return np.hstack([-g * scale[None, :], np.zeros((g.shape[0], 1))])
 
     def c_rho(zv):
@@ -820,9 +841,17 @@ def _slsqp(ctx, theta0, w, ks_max, maxiter=150, band=math.log(4.0)):
             J[:, j] = (c_rho(zp) - base) / 1e-7
         return J
 
-    f0 = ev(np.concatenate([theta0 / scale, [0.0]]))[0]
-    keep = np.flatnonzero(f0 >= float(np.max(f0)) - band)   # rows that can become active this round
-    z0 = np.concatenate([theta0 / scale, [float(np.max(f0))]])
+    def near(zv):
+        lS, _, lK, _ = ev(zv)
+        if not generate:
+            return np.flatnonzero(lS >= float(np.max(lS)) - band), np.arange(lK.size)
+        b = math.log(ROW_BAND)
+        return (np.flatnonzero(lS >= float(np.max(lS)) - b),
+                np.flatnonzero(lK >= min(lks, float(np.max(lK))) - b))
+
+    z = np.concatenate([theta0 / scale, [0.0]])
+    z[-1] = float(np.max(ev(z)[0]))
+    sel["s"], sel["ks"] = near(z)
     best = [None, math.inf]
 
     def consider(zv):
@@ -835,13 +864,23 @@ def _slsqp(ctx, theta0, w, ks_max, maxiter=150, band=math.log(4.0)):
         if v < best[1]:
             best[0], best[1] = t_.copy(), v
 
-    consider(z0)
-    res = scipy.optimize.minimize(lambda zv: zv[-1], z0, jac=lambda zv: np.eye(zv.size)[-1], method="SLSQP",
-                                  constraints=[{"type": "ineq", "fun": c_s, "jac": c_s_jac},
-                                               {"type": "ineq", "fun": c_ks, "jac": c_ks_jac},
-                                               {"type": "ineq", "fun": c_rho, "jac": c_rho_jac}],
-                                  options={"maxiter": maxiter, "ftol": 1e-9}, callback=consider)
-    consider(res.x)
+    consider(z)
+    for _ in range(ROW_GENERATIONS):
+        res = scipy.optimize.minimize(lambda zv: zv[-1], z, jac=lambda zv: np.eye(zv.size)[-1], method="SLSQP",
+                                      constraints=[{"type": "ineq", "fun": c_s, "jac": c_s_jac},
+                                                   {"type": "ineq", "fun": c_ks, "jac": c_ks_jac},
+                                                   {"type": "ineq", "fun": c_rho, "jac": c_rho_jac}],
+                                      options={"maxiter": maxiter, "ftol": 1e-9}, callback=consider)
+        consider(res.x)
+        if not generate or not np.all(np.isfinite(res.x)):
+            break
+        s_new, ks_new = near(res.x)
+        s_add, ks_add = np.setdiff1d(s_new, sel["s"]), np.setdiff1d(ks_new, sel["ks"])
+        if s_add.size == 0 and ks_add.size == 0:
+            break
+        sel["s"], sel["ks"] = np.union1d(sel["s"], s_add), np.union1d(sel["ks"], ks_add)
+        z = np.array(res.x, float)
+        z[-1] = max(z[-1], float(np.max(ev(z)[0][sel["s"]])))
     return best[0], best[1]
 
 
@@ -902,7 +941,7 @@ def _converge(ctx, theta, w, budget):
     scale = _theta_scale(cur)
     for k in range(CONVERGE_ROUNDS):
         w = _refine(ctx, cur, w)
-        new, v = _slsqp(ctx, cur, w, budget)
+        new, v = _slsqp(ctx, cur, w, budget, generate=True)
         if new is None:
             break
         step = float(np.max(np.abs(new - cur) / scale))
