@@ -234,6 +234,19 @@ def test_bad_logs_exit_2_nothing_written(case, bench, good_clamped, tmp_path, ca
     assert not out.exists()
 
 
+COVERAGE_NAMES = FREE + ("E - I_f", "k T_m/R", "k T_m T_e/R")
+
+
+def _coverage_run(job):
+    """{name: whether the 95 % interval of one seeded 5 s bench run covers the truth}."""
+    guess, directory, seed = job
+    truth = _truth()
+    d = Path(directory)
+    d.mkdir()
+    res = identify(Path(guess), identify_data.bench_logs(truth, d, seed=seed, duration=5.0), free=FREE)
+    return {n: bool(res.estimate(n).low <= _true_value(n, truth) <= res.estimate(n).high) for n in COVERAGE_NAMES}
+
+
 @pytest.mark.slow
 def test_coverage_50_seeded_repetitions(tmp_path):
     """Over 50 independent bench runs the 95 % intervals cover the truth at a rate consistent with
@@ -244,18 +257,18 @@ def test_coverage_50_seeded_repetitions(tmp_path):
     intervals and a less linear model over them, are the harder case for it."""
     from scipy.stats import binomtest
 
+    import multiprocessing
+    import os
+
     truth = _truth()
     guess = _write_guess(tmp_path / "guess.toml", truth)
-    names = FREE + ("E - I_f", "k T_m/R", "k T_m T_e/R")
-    hits = {n: 0 for n in names}
     reps = 50
-    for seed in range(100, 100 + reps):
-        d = tmp_path / f"r{seed}"
-        d.mkdir()
-        res = identify(guess, identify_data.bench_logs(truth, d, seed=seed, duration=5.0), free=FREE)
-        for n in names:
-            e = res.estimate(n)
-            hits[n] += e.low <= _true_value(n, truth) <= e.high
+    # the runs are independent: one process per core (each run is deterministic given its seed)
+    jobs = [(str(guess), str(tmp_path / f"r{seed}"), seed) for seed in range(100, 100 + reps)]
+    with multiprocessing.get_context("fork").Pool(min(2, os.cpu_count() or 1)) as pool:
+        covered = pool.map(_coverage_run, jobs)
+    hits = {n: sum(c[n] for c in covered) for n in COVERAGE_NAMES}
+    names = COVERAGE_NAMES
     print("coverage of the 95 % intervals over", reps, "runs:", hits)
     for n in names:
         assert binomtest(hits[n], reps, 0.95).pvalue >= 0.01, (n, hits[n], reps)

@@ -85,9 +85,14 @@ def _independent_loop(G, K, ts, delay, method="tustin", prewarp=None):
 
 
 def _unit_circle_max(sys, ts, n=3000):
+    """max |G(e^{j w ts})| on a dense grid: C (zI - A)^-1 B + D by numpy's batched solve of the
+    python-control realisation (neither derive.lti's response nor its interconnection)."""
     w = np.unique(np.concatenate([np.logspace(-3, math.log10(math.pi / ts * 0.9999), n),
                                   np.linspace(0.5, 0.9999, n // 3) * math.pi / ts]))
-    return float(np.max(np.abs(ct.frequency_response(sys, w).magnitude)))
+    A, B, C, D = (np.asarray(M, float) for M in (sys.A, sys.B, sys.C, sys.D))
+    z = np.exp(1j * w * ts)
+    X = np.linalg.solve(z[:, None, None] * np.eye(A.shape[0])[None] - A[None], np.broadcast_to(B, (z.size,) + B.shape))
+    return float(np.max(np.abs((C[None] @ X)[:, 0, 0] + D[0, 0])))
 
 
 @pytest.fixture(scope="session")
