@@ -25,7 +25,8 @@ rounding).  The computation, in this order:
    believed where this module re-evaluates the gain at its frequency) and the
    gain on a frequency grid placed around every pole (moduli and imaginary
    parts, three decades beyond them, and at 0.99 and 1.01 times each),
-   refined by a bounded scalar search.  If either sees a gain above
+   refined around its largest value by batched grids that narrow to the
+   peak (:func:`_zoom_peak`).  If either sees a gain above
    (1 + 2 rtol) gamma_lb the Hamiltonian missed a peak: the Hamiltonian is
    restarted from that level, and the largest gain seen is returned.
 

@@ -44,7 +44,11 @@ ends with a convergence stage (:func:`_converge`) that refines and re-solves
 until the coefficients stop moving, so two searches that reach the same
 valley end at the same design (the paper's front under four BLAS kernels:
 certified worst-case figures within 4.3e-5 of each other, the recommended
-point's within 1e-6; before, 1.9e-4, and 2.7e-3 per load case).
+point's within 1e-6; before, 1.9e-4, and 2.7e-3 per load case).  The refinements
+only add points, so by the last rounds the grid holds some 2000 frequencies on 14 design
+plants; the convergence stage's programs hold only the rows near the active set and add
+those their solution brings near (constraint generation, :func:`_slsqp`), which solves
+the same program at a tenth of the rows.
 
 Certification (:func:`certify_sampled`) does not trust the design grid: the
 controller is re-sampled with :func:`control.sample_system`, every load case
