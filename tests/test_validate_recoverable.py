@@ -125,3 +125,18 @@ def test_case_limits_are_the_two_limits_of_each_case(nominal, limit):
     assert rows[0][2] == delayed_physical_limit(nominal, 0.01, 1) and rows[0][2].lead == pytest.approx(0.01)
     assert rows[0][2].limit_deg < rows[0][1].limit_deg
     assert case_limits((("nominal", nominal),), 0.01, 0) == [("nominal", limit, None)]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("shift", [-0.5, 0.5])
+def test_delayed_limit_from_a_poor_estimate_brackets_the_same_boundary(nominal, monkeypatch, shift):
+    # the delayed estimate's bracket [est - 2 tol, est + 2 tol] wholly below the limit (its upper end
+    # is recovered: the bisection goes on above it, up to hi_deg) or above it (its lower end is not)
+    from validate import recoverable as rec
+    good = rec.delayed_physical_limit(nominal, 0.01, 1)
+    monkeypatch.setattr(rec, "_estimate_limit", lambda *a, **k: good.limit_deg + shift)
+    lim = rec.delayed_physical_limit(nominal, 0.01, 1)
+    assert 0 < lim.infeasible_deg - lim.limit_deg <= rec.TILT_TOLERANCE_DEG + 1e-12
+    # both brackets hold the same boundary between recovered and unrecoverable tilts
+    assert lim.limit_deg < good.infeasible_deg and good.limit_deg < lim.infeasible_deg
+    assert lim.solves > good.solves

@@ -577,6 +577,13 @@ def _solve_ocp(alpha0, params, horizon, intervals, substeps, warm=None, lead=0.0
     return err, w, tuple(float(v) for v in w[3 * (intervals + 1):])
 
 
+def _check_unrecoverable(hi_deg, params, horizon, intervals, substeps, lead, ftol):
+    """InputError unless the tilt ``hi_deg`` is unrecoverable (the bisection's upper end)."""
+    err_hi, _, _ = _solve_ocp(hi_deg * DEG, params, horizon, intervals, substeps, lead=lead)
+    if err_hi < ftol:
+        raise InputError(f"hi_deg: expected a tilt that cannot be recovered but {hi_deg} deg can; raise hi_deg")
+
+
 def physical_limit(params=None, horizon=3.0, intervals=60, substeps=4, lo_deg=0.0, hi_deg=20.0,
                    tol_deg=TILT_TOLERANCE_DEG, feasibility_tol_deg=1e-4, estimate=True, lead=0.0):
     """``lim = physical_limit(params=None, horizon=3.0, intervals=60)``: largest tilt any |U| <= U_max recovers.
@@ -604,7 +611,10 @@ def physical_limit(params=None, horizon=3.0, intervals=60, substeps=4, lo_deg=0.
         still rests on the feasibility solves alone); otherwise bisect from
         the bracket that is confirmed.  With a ``lead`` the estimate is only
         approximate (its drift runs backwards): the bracket is then
-        ``2 tol_deg`` either side of it, and the bisection continues there.
+        ``2 tol_deg`` either side of it, and the bisection continues there;
+        its upper end is solved for only when no tilt below it turns out
+        unrecoverable (an unrecoverable tilt takes several times the solver
+        iterations of a recoverable one).
     lead : float
         U = 0 over the first ``lead`` s, before the N intervals (the limit
         with a computation delay: :func:`delayed_physical_limit`).
@@ -634,6 +644,7 @@ def physical_limit(params=None, horizon=3.0, intervals=60, substeps=4, lo_deg=0.
             raise InputError(f"lo_deg: expected a recoverable tilt but {lo_deg} deg is not")
         best_U, best_err, warm = Useq, err, w
     hi_checked = False
+    pending = None      # an upper end the bisection may establish before it needs checking
     if estimate:
         # the bracket [est, est + tol] at the direct maximiser (lead 0), each end verified by a
         # feasibility solve: then no bisection is needed (nor the check of hi_deg, which lies above)
@@ -643,30 +654,48 @@ def physical_limit(params=None, horizon=3.0, intervals=60, substeps=4, lo_deg=0.
         if est is not None and lo + 4 * tol_deg < est < hi - 4 * tol_deg:
             a_lo, a_hi = (est, est + tol_deg) if lead == 0 else (est - 2 * tol_deg, est + 2 * tol_deg)
             err_a, w_a, U_a = _solve_ocp(a_lo * DEG, params, horizon, intervals, substeps, lead=lead)
-            err_b, _, _ = _solve_ocp(a_hi * DEG, params, horizon, intervals, substeps, w_a, lead=lead)
-            solves += 2
+            solves += 1
             if err_a < ftol:
                 lo, best_U, best_err, warm = a_lo, U_a, err_a, w_a
-                if err_b >= ftol:
-                    hi, hi_checked = a_hi, True
-    if not hi_checked:
-        err_hi, _, _ = _solve_ocp(hi_deg * DEG, params, horizon, intervals, substeps, lead=lead)
+                if lead == 0:
+                    err_b, _, _ = _solve_ocp(a_hi * DEG, params, horizon, intervals, substeps, w_a, lead=lead)
+                    solves += 1
+                    if err_b >= ftol:
+                        hi, hi_checked = a_hi, True
+                else:
+                    # the delayed estimate's bracket [est - 2 tol, est + 2 tol]: the bisection inside it
+                    # meets an unrecoverable tilt below est + 2 tol (an unrecoverable tilt costs several
+                    # times the solves of a recoverable one); est + 2 tol is checked only if it does not
+                    hi, pending = a_hi, a_hi
+    if not hi_checked and pending is None:
+        _check_unrecoverable(hi_deg, params, horizon, intervals, substeps, lead, ftol)
         solves += 1
-        if err_hi < ftol:
-            raise InputError(f"hi_deg: expected a tilt that cannot be recovered but {hi_deg} deg can; raise hi_deg")
-    while hi - lo > tol_deg + 1e-12:     # (the estimate's bracket is tol_deg wide up to rounding)
-        mid = 0.5 * (lo + hi)
-        err, w, Useq = _solve_ocp(mid * DEG, params, horizon, intervals, substeps, warm, lead=lead)
-        if err >= ftol and warm is not None:  # retry cold: a warm start may sit in a poor local minimum
-            err2, w2, U2 = _solve_ocp(mid * DEG, params, horizon, intervals, substeps, lead=lead)
+    while True:
+        while hi - lo > tol_deg + 1e-12:     # (the estimate's bracket is tol_deg wide up to rounding)
+            mid = 0.5 * (lo + hi)
+            err, w, Useq = _solve_ocp(mid * DEG, params, horizon, intervals, substeps, warm, lead=lead)
+            if err >= ftol and warm is not None:  # retry cold: a warm start may sit in a poor local minimum
+                err2, w2, U2 = _solve_ocp(mid * DEG, params, horizon, intervals, substeps, lead=lead)
+                solves += 1
+                if err2 < err:
+                    err, w, Useq = err2, w2, U2
             solves += 1
-            if err2 < err:
-                err, w, Useq = err2, w2, U2
+            if err < ftol:
+                lo, best_U, best_err, warm = mid, Useq, err, w
+            else:
+                hi, pending = mid, None
+        if pending is None:
+            break
+        # every tilt tried below est + 2 tol was recovered: that end is checked now, and where it is
+        # recovered too the bisection goes on above it, up to hi_deg (checked as without an estimate)
+        top, pending = pending, None
+        err, w, Useq = _solve_ocp(top * DEG, params, horizon, intervals, substeps, warm, lead=lead)
         solves += 1
-        if err < ftol:
-            lo, best_U, best_err, warm = mid, Useq, err, w
-        else:
-            hi = mid
+        if err >= ftol:
+            break
+        lo, best_U, best_err, warm, hi = top, Useq, err, w, float(hi_deg)
+        _check_unrecoverable(hi_deg, params, horizon, intervals, substeps, lead, ftol)
+        solves += 1
     return PhysicalLimit(lo, hi, float(horizon), intervals, best_U, best_err, solves, lead)
 
 
