@@ -341,103 +341,105 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
         parameter_set, rates = _choose_rate(parameter_set, workers, scheduler, stage)
     stage("derive")
     # The nonlinear model's CasADi function (derived once, or loaded from the cache): the worker
-    # processes forked below inherit it instead of each deriving it again.
+    # processes forked now inherit it instead of each deriving it again.
     disturbed_dynamics_function()
-    derived = derive_report(parameter_set)
-    nominal_plant = linear_plant(parameter_set.nominal, "nominal").ss
-    parity = parity_interlacing(nominal_plant)
-    limits = tuple((c.name, performance_limits(linear_plant(c.parameters, c.name).ss))
-                   for c in parameter_set.cases)
-
-    stage("synth (youla, lmi, riccati on the nominal plant)")
     weights = default_weights(parameter_set)
-    synthesis = tuple(synthesize(m, nominal_plant, weights, plant_name="nominal")
-                      for m in ("youla", "lmi", "riccati"))
-
-    paper = parameter_set.preset == PAPER_PRESET
-    box = load_box_of(parameter_set)
-    reductions, reduced, failures = [], [], []
-    if paper:
-        stage("reduce paper:R15 (Tables 2-4)")
-        r15 = paper_controller("R15").ss
-        for method, order in REDUCTION_SET:
-            try:  # one failing method is listed with its reason, never aborts the run
-                ss, rec = reduce_controller(r15, order, method=method)
-            except FlywheelBikeError as exc:
-                failures.append((f"reduced:{method}{order}", str(exc)))
-                continue
-            reductions.append((f"{method}{order}", rec))
-            reduced.append(ControllerUnderTest(f"reduced:{method}{order}", "reduced", ss.nstates, ss,
-                                               f"our {method} of paper:R15 to order {order}"))
-        try:
-            tables = compare_tables()
-        except FlywheelBikeError as exc:
-            failures.append(("paper Tables 2-4", str(exc)))
-            tables = ()
-        high = "paper:R15"
-    else:
-        tables = ()
-        big = high_order_design(synthesis)
-        high = f"synth:{big.method}" if big is not None else None
-        stage(f"reduce {high or 'nothing (no RH-inf design stabilises the nominal plant)'} "
-              f"(5 methods, orders 2-5)")
-        for method, order in (OWN_REDUCTIONS if big is not None else ()):
-            key = f"{method}{order}"
-            if order >= big.order:
-                failures.append((f"reduced:{key}", f"order {order} >= the order {big.order} of {high}"))
-                continue
-            try:
-                ss, rec = reduce_controller(big.controller, order, method=method)
-            except FlywheelBikeError as exc:
-                failures.append((f"reduced:{key}", str(exc)))
-                continue
-            reductions.append((key, rec))
-            reduced.append(ControllerUnderTest(f"reduced:{key}", "reduced", ss.nstates, ss,
-                                               f"{method} of {high} to order {order}"))
-
-    controllers = []
-    if paper:
-        controllers += [ControllerUnderTest(f"paper:{n}", "paper", paper_controller(n).order,
-                                            paper_controller(n).ss, "as printed") for n in PAPER_SET]
-    controllers += reduced
-    controllers += [ControllerUnderTest(f"synth:{r.method}", "synthesis", r.order, r.controller,
-                                        f"RH-inf {r.method} on the nominal plant") for r in synthesis]
-    recovery = "all" if paper else "robust"
-    n_refs = len(reference_plants(parameter_set))
-
-    stage(f"fixed-structure search (orders {', '.join(map(str, fixed_orders))}), validation of every controller "
-          f"on {len(parameter_set.cases)} load cases"
-          + (f" and {n_refs} reference plants" if n_refs else "")
-          + (", deployment at Ts = 10 ms" if paper else "")
-          + f" ({engine})")
-    # each assessment ticks once per load case and twice more (linear analysis, load box); the
-    # counter is shared with local worker processes only (none with a Dask scheduler)
-    per_job = len(parameter_set.cases) + 2
-    n_assess = len(controllers) + len(fixed_orders)
     with executor(workers, scheduler) as pool:
-        start = ticks()
-        heartbeat.track(f"validation of {n_assess} controllers on {len(parameter_set.cases)} load cases",
-                        lambda: (ticks() - start, n_assess * per_job), unit="controller-case checks")
-        # longest jobs first, so that none of them starts last: the sampled loop's front (it needs
-        # only the controllers known now), both physical limits of each case (a few cases a job, so
-        # that one process builds the optimal-control problems for them), the searches (highest
-        # order first), the RH-inf assessments (their fast modes make the recoverable-tilt
-        # simulations long); each search's own jobs when it is done; the many short assessments
-        # (printed and reduced controllers) last
-        from validate.report.front import front_markers, front_section
-        front_job = pool.submit(front_section, parameter_set,
-                                tuple((k.key, k.ss) for k in controllers if k.origin in ("paper", "reduced")),
-                                None, None if rates is None else rates.chosen.front)
+        # the jobs that need only the vehicle start now, while this process derives, designs and
+        # reduces (the cores would otherwise wait for it): both physical limits of each case (a
+        # few cases a job, so that one process builds the optimal-control problems for them), the
+        # fixed-structure searches (highest order first; designed on at most DESIGN_CASES
+        # representative cases plus the binding ones, certified on all), each case's own
+        # full-order optimum (in chunks of cases)
         req = parameter_set.requirements
         limit_jobs = [pool.submit(case_limits, tuple((c.name, c.parameters) for c in chunk), req.ts,
                                   req.tau / req.ts)
                       for chunk in _chunks(parameter_set.cases, LIMIT_CHUNK)]
-        # (designed on at most DESIGN_CASES representative cases plus the binding ones, certified on all)
         fixed_jobs = {n: pool.submit(fixed_search_all_cases, parameter_set, order=n, weights=weights, seed=0)
                       for n in sorted(fixed_orders, reverse=True)}
-        # each case's own full-order optimum, in chunks of cases (one job each)
         optima_jobs = [pool.submit(plant_optima, _replace(parameter_set, cases=chunk), weights)
                        for chunk in _chunks(parameter_set.cases, OPTIMA_CHUNK)]
+        derived = derive_report(parameter_set)
+        nominal_plant = linear_plant(parameter_set.nominal, "nominal").ss
+        parity = parity_interlacing(nominal_plant)
+        limits = tuple((c.name, performance_limits(linear_plant(c.parameters, c.name).ss))
+                       for c in parameter_set.cases)
+
+        stage("synth (youla, lmi, riccati on the nominal plant)")
+        synthesis = tuple(synthesize(m, nominal_plant, weights, plant_name="nominal")
+                          for m in ("youla", "lmi", "riccati"))
+
+        paper = parameter_set.preset == PAPER_PRESET
+        box = load_box_of(parameter_set)
+        reductions, reduced, failures = [], [], []
+        if paper:
+            stage("reduce paper:R15 (Tables 2-4)")
+            r15 = paper_controller("R15").ss
+            for method, order in REDUCTION_SET:
+                try:  # one failing method is listed with its reason, never aborts the run
+                    ss, rec = reduce_controller(r15, order, method=method)
+                except FlywheelBikeError as exc:
+                    failures.append((f"reduced:{method}{order}", str(exc)))
+                    continue
+                reductions.append((f"{method}{order}", rec))
+                reduced.append(ControllerUnderTest(f"reduced:{method}{order}", "reduced", ss.nstates, ss,
+                                                   f"our {method} of paper:R15 to order {order}"))
+            try:
+                tables = compare_tables()
+            except FlywheelBikeError as exc:
+                failures.append(("paper Tables 2-4", str(exc)))
+                tables = ()
+            high = "paper:R15"
+        else:
+            tables = ()
+            big = high_order_design(synthesis)
+            high = f"synth:{big.method}" if big is not None else None
+            stage(f"reduce {high or 'nothing (no RH-inf design stabilises the nominal plant)'} "
+                  f"(5 methods, orders 2-5)")
+            for method, order in (OWN_REDUCTIONS if big is not None else ()):
+                key = f"{method}{order}"
+                if order >= big.order:
+                    failures.append((f"reduced:{key}", f"order {order} >= the order {big.order} of {high}"))
+                    continue
+                try:
+                    ss, rec = reduce_controller(big.controller, order, method=method)
+                except FlywheelBikeError as exc:
+                    failures.append((f"reduced:{key}", str(exc)))
+                    continue
+                reductions.append((key, rec))
+                reduced.append(ControllerUnderTest(f"reduced:{key}", "reduced", ss.nstates, ss,
+                                                   f"{method} of {high} to order {order}"))
+
+        controllers = []
+        if paper:
+            controllers += [ControllerUnderTest(f"paper:{n}", "paper", paper_controller(n).order,
+                                                paper_controller(n).ss, "as printed") for n in PAPER_SET]
+        controllers += reduced
+        controllers += [ControllerUnderTest(f"synth:{r.method}", "synthesis", r.order, r.controller,
+                                            f"RH-inf {r.method} on the nominal plant") for r in synthesis]
+        recovery = "all" if paper else "robust"
+        n_refs = len(reference_plants(parameter_set))
+
+        stage(f"fixed-structure search (orders {', '.join(map(str, fixed_orders))}), validation of every controller "
+              f"on {len(parameter_set.cases)} load cases"
+              + (f" and {n_refs} reference plants" if n_refs else "")
+              + (", deployment at Ts = 10 ms" if paper else "")
+              + f" ({engine})")
+        # each assessment ticks once per load case and twice more (linear analysis, load box); the
+        # counter is shared with local worker processes only (none with a Dask scheduler)
+        per_job = len(parameter_set.cases) + 2
+        n_assess = len(controllers) + len(fixed_orders)
+        start = ticks()
+        heartbeat.track(f"validation of {n_assess} controllers on {len(parameter_set.cases)} load cases",
+                        lambda: (ticks() - start, n_assess * per_job), unit="controller-case checks")
+        # then the longest jobs first, so that none of them starts last: the sampled loop's front
+        # (it needs only the controllers known now), the RH-inf assessments (their fast modes make
+        # the recoverable-tilt simulations long); each search's own jobs when it is done; the many
+        # short assessments (printed and reduced controllers) last
+        from validate.report.front import front_markers, front_section
+        front_job = pool.submit(front_section, parameter_set,
+                                tuple((k.key, k.ss) for k in controllers if k.origin in ("paper", "reduced")),
+                                None, None if rates is None else rates.chosen.front)
         case_limit_rows = [row for job in limit_jobs for row in job.result()]
         phys_limits = {name: limit for name, limit, _ in case_limit_rows}
         delayed_limits = {name: delayed for name, _, delayed in case_limit_rows if delayed is not None}
