@@ -150,18 +150,18 @@ def test_casadi_functions_are_named():
 
 
 @settings(max_examples=25, deadline=None)
-@given(st.lists(st.floats(-3.0, 3.0), min_size=4, max_size=4), st.floats(-15.0, 15.0))
+@given(st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3), st.floats(-15.0, 15.0))
 def test_buffered_function_is_the_same_evaluation_as_a_call(x, u):
     from derive.casadi_model import BufferedFunction, rk4_hold_function
     from derive.params import load_parameters
     F = rk4_hold_function(0.01, 10)
     p = np.array(load_parameters().nominal.vector(), float)
     f = BufferedFunction(F)
-    got = f(np.array(x[:3]), u, p)
-    want = np.asarray(F(np.array(x[:3]), u, p)).ravel()
+    got = f(np.array(x), u, p)
+    want = np.asarray(F(np.array(x), u, p)).ravel()
     assert np.array_equal(got, want, equal_nan=True)       # the same operations on the same numbers
-    again = f(np.array(x[:3]) + 1e-3, u, p)                 # the inputs are copied in at every call
-    assert np.array_equal(again, np.asarray(F(np.array(x[:3]) + 1e-3, u, p)).ravel(), equal_nan=True)
+    again = f(np.array(x) + 1e-3, u, p)                 # the inputs are copied in at every call
+    assert np.array_equal(again, np.asarray(F(np.array(x) + 1e-3, u, p)).ravel(), equal_nan=True)
     assert np.array_equal(got, want, equal_nan=True)       # an earlier result is not overwritten
 
 
