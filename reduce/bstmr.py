@@ -79,13 +79,13 @@ def stochastic_gramians(gs, beta=0.0):
     """``Lc, P, Q = stochastic_gramians(gs, beta=0.0)`` of a stable SISO ``gs`` (see module doc;
     Q refined by Newton steps)."""
     A, B, C, D = (np.asarray(m, dtype=float) for m in (gs.A, gs.B, gs.C, gs.D))
-    R = D @ D.T + beta ** 2 * np.eye(D.shape[0])
+    R = _phase_R(D, beta)
     if np.linalg.cond(R) > 1e12 or R[0, 0] <= 0:
         raise AssumptionError("bstmr: D D^T + beta^2 must be nonsingular (expected |D| > 0 or beta > 0)")
     Lc = ctrb_factor(A, B)
     P = Lc @ Lc.T
     Ri = np.linalg.inv(R)
-    BW = P @ C.T + B @ D.T
+    BW = _phase_BW(P, B, C, D)
     AW = A - BW @ Ri @ C
     try:
         X = scipy.linalg.solve_continuous_are(AW, BW, -C.T @ Ri @ C, R)
@@ -134,9 +134,17 @@ def phase_output(gs, beta, P, Q):
     ``C_Q = R^{-1/2} (C - B_W^T Q)``, ``R = D D^T + beta^2``, ``B_W = P C^T + B D^T``.
     """
     B, C, D = (np.asarray(m, dtype=float) for m in (gs.B, gs.C, gs.D))
-    R = D @ D.T + beta ** 2 * np.eye(D.shape[0])
-    BW = P @ C.T + B @ D.T
-    return np.linalg.solve(np.linalg.cholesky(R), C - BW.T @ Q)
+    return np.linalg.solve(np.linalg.cholesky(_phase_R(D, beta)), C - _phase_BW(P, B, C, D).T @ Q)
+
+
+def _phase_R(D, beta):
+    """R = D D^T + beta^2 I of the phase matrix."""
+    return D @ D.T + beta ** 2 * np.eye(D.shape[0])
+
+
+def _phase_BW(P, B, C, D):
+    """B_W = P C^T + B D^T of the phase matrix."""
+    return P @ C.T + B @ D.T
 
 
 def _peak(g):

@@ -244,7 +244,8 @@ def _coverage_run(job):
     d = Path(directory)
     d.mkdir()
     res = identify(Path(guess), identify_data.bench_logs(truth, d, seed=seed, duration=5.0), free=FREE)
-    return {n: bool(res.estimate(n).low <= _true_value(n, truth) <= res.estimate(n).high) for n in COVERAGE_NAMES}
+    estimates = {n: res.estimate(n) for n in COVERAGE_NAMES}
+    return {n: bool(e.low <= _true_value(n, truth) <= e.high) for n, e in estimates.items()}
 
 
 @pytest.mark.slow
@@ -255,10 +256,10 @@ def test_coverage_50_seeded_repetitions(tmp_path):
     The runs use 5 s logs (a fifth of the bars' 20 s, 2.7 s a fit instead of 15 s): the coverage
     of the intervals is a property of the method at any log length, and shorter logs, with wider
     intervals and a less linear model over them, are the harder case for it."""
-    from scipy.stats import binomtest
-
     import multiprocessing
     import os
+
+    from scipy.stats import binomtest
 
     truth = _truth()
     guess = _write_guess(tmp_path / "guess.toml", truth)
@@ -268,9 +269,8 @@ def test_coverage_50_seeded_repetitions(tmp_path):
     with multiprocessing.get_context("fork").Pool(min(2, os.cpu_count() or 1)) as pool:
         covered = pool.map(_coverage_run, jobs)
     hits = {n: sum(c[n] for c in covered) for n in COVERAGE_NAMES}
-    names = COVERAGE_NAMES
     print("coverage of the 95 % intervals over", reps, "runs:", hits)
-    for n in names:
+    for n in COVERAGE_NAMES:
         assert binomtest(hits[n], reps, 0.95).pvalue >= 0.01, (n, hits[n], reps)
 
 

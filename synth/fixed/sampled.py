@@ -796,9 +796,10 @@ def _slsqp(ctx, theta0, w, ks_max, maxiter=150, band=math.log(4.0), generate=Fal
     left out lies more than the band below the solution's worst (or its budget), so the result
     solves the program of the whole grid, at a cost that grows with the active rows rather than
     with the grid (the grid grows with every refinement).  Either way the value returned is the
-    iterate's worst over the whole grid, and its budget is checked on every row.  Far from a solution (the descent from seeds) the
-    few rows let one solve step much further than the whole program would, into another local
-    optimum (seen: 10.30 instead of 2.857 at Ts = 5 ms): there every row within ``band`` is kept.
+    iterate's worst over the whole grid, and its budget is checked on every row.  Far from a
+    solution (the descent from seeds) the few rows let one solve step much further than the whole
+    program would, into another local optimum (seen: 10.30 instead of 2.857 at Ts = 5 ms): there
+    every row within ``band`` is kept.
     """
     plants = list(ctx.design)
     G = _plant_responses(plants, w, ctx.spec.ts)
