@@ -11,7 +11,7 @@ import derive
 from derive.controllers import load_controller
 from derive.errors import InputError, SystemTypeError
 from derive.lti import closed_loop_system
-from validate.simulator import (RECOVERED, ClosedLoopSimulator, DiscreteStep, SensorModel, SimulationResult,
+from validate.simulator import (FALL_ANGLE, RECOVERED, ClosedLoopSimulator, DiscreteStep, SensorModel, SimulationResult,
                                 SuccessRule, reference_trajectory, simulate, sparse_realisation)
 
 DEG = math.pi / 180
@@ -233,6 +233,38 @@ def test_a_batch_maps_the_one_compiled_trajectory(ncfmr2, nominal, tmp_path, mon
         assert batch.U[k, -1] == pytest.approx(alone[i].U[0, -1], rel=1e-12, abs=1e-15)
     vm = ClosedLoopSimulator(K, jit=False).simulate(x0[:1], 12.0, params=nominal, record_every=5)
     assert np.allclose(vm.alpha[0], alone[0].alpha[0], rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("fast_lag,jit", [(False, True), (True, True), (True, False)])
+def test_stop_fallen_freezes_the_fallen_and_keeps_the_others_bit_for_bit(ncfmr2, nominal, fast_lag, jit, tmp_path,
+                                                                         monkeypatch):
+    # the pieces of the horizon run the same steps as one call (compiled, or CasADi's virtual machine
+    # for a batch small enough), so a trajectory that stays up is identical; one that falls is held
+    # at its first record beyond FALL_ANGLE, as the ControllerStep loop holds it
+    monkeypatch.setenv("FLYWHEEL_BIKE_CACHE", str(tmp_path))
+    K = ct.ss(ct.series(ncfmr2, ct.tf([1.0], [1 / 3000.0, 1.0]))) if fast_lag else ncfmr2
+    sim = ClosedLoopSimulator(K, jit=jit)
+    x0 = np.array([[t * DEG, 0.0, 0.0] for t in (2.0, 8.0, -1.5, 12.0, -9.0)])
+    whole = sim.simulate(x0, 6.0, params=nominal, record_every=5)
+    cut = sim.simulate(x0, 6.0, params=nominal, record_every=5, stop_fallen=True)
+    fell = np.any(np.abs(whole.alpha) > FALL_ANGLE, axis=1)
+    assert list(fell) == [False, True, False, True, True]
+    for b in range(len(x0)):
+        if not fell[b]:
+            for name in ("alpha", "alpha_dot", "delta_dot", "U", "controller_state"):
+                assert np.array_equal(getattr(cut, name)[b], getattr(whole, name)[b]), (b, name)
+            assert cut.saturated_fraction[b] == pytest.approx(whole.saturated_fraction[b], rel=1e-12)
+            continue
+        k = int(np.flatnonzero(np.abs(whole.alpha[b]) > FALL_ANGLE)[0])
+        assert np.array_equal(cut.alpha[b, :k + 1], whole.alpha[b, :k + 1])
+        assert np.all(cut.alpha[b, k:] == whole.alpha[b, k]) and np.all(cut.delta_dot[b, k:] == whole.delta_dot[b, k])
+        assert np.all(cut.U[b, k:] == whole.U[b, k - 1])
+        # saturated before the fall as in the whole run, and the held U (at the limit) saturated after it
+        assert abs(cut.U[b, k - 1]) == pytest.approx(nominal.U_max)
+        assert cut.saturated_fraction[b] >= (k - 1) / len(whole.time) * np.mean(
+            np.abs(whole.U[b, :k]) >= nominal.U_max * (1 - 1e-9))
+        assert not RECOVERED.holds(cut)[b] and not cut.diverged[b]
+    assert list(RECOVERED.holds(cut)) == list(RECOVERED.holds(whole))
 
 
 def test_the_cache_rebuilds_a_damaged_or_foreign_library(ncfmr2, nominal, tmp_path, monkeypatch):

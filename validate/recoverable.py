@@ -21,7 +21,10 @@ tail:
    0 with a Jordan block, drifts).
 2. Nonlinear simulation over ``t_sim`` (30 s by default): no state may
    become non-finite, and |alpha| < 0.1 deg over the last ``settle_window``
-   (5 s).
+   (5 s).  A trajectory that has fallen (|alpha| beyond
+   :data:`validate.simulator.FALL_ANGLE`, the body on the ground) is held
+   there and not integrated further (``stop_fallen``): it fails this rule,
+   where the model, which has no ground, might have swung it round.
 3. Linear tail from the final state z(t_sim): with |alpha| < 0.1 deg
    (sin alpha = alpha to 5e-7) and the voltage unsaturated, the nonlinear
    loop *is* the linear interconnection, so z(t_sim + t) = exp(A_cl t)
@@ -425,7 +428,7 @@ def recoverable_tilt(controller, params=None, sampled=False, Ts=0.01, t_sim=30.0
     def run(tilts_deg):
         x0 = np.zeros((len(tilts_deg), 3))
         x0[:, 0] = np.asarray(tilts_deg) * DEG
-        res = sim.simulate(x0, t_sim, params=params, record_every=record_every)
+        res = sim.simulate(x0, t_sim, params=params, record_every=record_every, stop_fallen=True)
         return _recovered(res, phi, g.C, g.D, params.U_max, params.T_e, g.nk, settle_window, rows=rows)
 
     lo, hi = 0.0, float(upper_deg)

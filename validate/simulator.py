@@ -83,7 +83,7 @@ from derive.params import DYNAMIC_PARAMETER_NAMES, VehicleParameters, load_param
 from derive.lti import as_siso, closed_loop_system
 
 __all__ = ["SensorModel", "BOARD_SENSOR", "NO_SENSOR_ERRORS", "SuccessRule", "RECOVERED", "RECOVERED_ON_BOARD",
-           "ALPHA_BAND_DEG", "FALL_ANGLE", "check_compute_delay", "ControllerStep", "DiscreteStep", "SimulationResult",
+           "ALPHA_BAND_DEG", "FALL_ANGLE", "FALL_CHECK_INTERVAL", "check_compute_delay", "ControllerStep", "DiscreteStep", "SimulationResult",
            "ClosedLoopSimulator", "simulate", "reference_trajectory", "closed_loop_rhs", "residualise_fast_modes"]
 
 NP = len(DYNAMIC_PARAMETER_NAMES)
@@ -177,6 +177,9 @@ NO_SENSOR_ERRORS = SensorModel()
 ALPHA_BAND_DEG = 0.1
 #: A trajectory is frozen once |alpha| exceeds this (rad): the body lies on the ground.
 FALL_ANGLE = math.pi
+#: With ``stop_fallen``, the batch integrator looks for fallen trajectories this often (s of
+#: simulated time): a trajectory that falls is integrated at most this long after its fall.
+FALL_CHECK_INTERVAL = 1.0
 
 
 @dataclass(frozen=True)
@@ -734,11 +737,12 @@ class ClosedLoopSimulator:
         return ca.Function("flywheel_bike_sample", [z, p, umax, tau, n], [znext, u, satd],
                            ["z", "p", "umax", "tau_d", "n"], ["z_next", "u", "sat"])
 
-    def _trajectory_function(self, n_rec, record_every):
+    def _trajectory_function(self, n_rec, record_every, per_record=False):
         """casadi.Function ``(z0, p, umax, tau_d, n[1 x n_rec*record_every]) -> (Z[nz x n_rec], U[1 x n_rec], sat)``.
 
         Z holds the state at the end of each record interval, U the voltage
-        applied at its start, sat the summed saturated fraction.
+        applied at its start, sat the summed saturated fraction (``per_record``:
+        1 x n_rec, each record interval's sum).
         """
         f = self._sample_fn
         inner = f.mapaccum("flywheel_bike_block_steps", record_every, ["z"], ["z_next"])
@@ -751,29 +755,85 @@ class ClosedLoopSimulator:
         z, p, umax, tau = (ca.MX.sym(n, f.size1_in(i)) for i, n in enumerate(["z", "p", "umax", "tau_d"]))
         nn = ca.MX.sym("n", 1, n_rec * record_every)
         Z, U, S = outer(z, p, umax, tau, nn)
-        return ca.Function("flywheel_bike_trajectory", [z, p, umax, tau, nn], [Z, U, ca.sum2(S)],
+        return ca.Function("flywheel_bike_trajectory", [z, p, umax, tau, nn], [Z, U, S if per_record else ca.sum2(S)],
                            ["z0", "p", "umax", "tau_d", "n"], ["Z", "U", "sat"])
 
-    def _integrator(self, n_rec, record_every, n_batch, parallel):
-        key = (n_rec, record_every, n_batch, parallel)
+    def _integrator(self, n_rec, record_every, n_batch, parallel, steps=None, per_record=False):
+        """The batch integrator of ``n_batch`` trajectories over ``n_rec`` records.
+
+        ``steps`` (RK4 steps of the whole batch and horizon, by default these) decides
+        between compiled code and CasADi's virtual machine, whose last bits differ: the
+        pieces of one horizon (:meth:`_run_pieces`) run where the whole would.
+        """
+        steps = n_batch * n_rec * record_every * self.substeps if steps is None else steps
+        compiled = self.jit and steps > VM_MAX_STEPS
+        key = (n_rec, record_every, n_batch, parallel, compiled, per_record)
         fn = self._cache.get(key)
         if fn is None:
-            compiled = ("compiled", n_rec, record_every)
-            if self.jit and n_batch * n_rec * record_every * self.substeps > VM_MAX_STEPS:
+            if compiled:
                 # one trajectory compiled, and a batch maps that compiled code: one compilation per
                 # controller and horizon, whatever the batch sizes (the same numbers as a compiled map)
-                if compiled not in self._cache:
-                    self._cache[compiled] = _compile(self._trajectory_function(n_rec, record_every))
-                single = self._cache[compiled]
+                ckey = ("compiled", n_rec, record_every, per_record)
+                if ckey not in self._cache:
+                    self._cache[ckey] = _compile(self._trajectory_function(n_rec, record_every, per_record))
+                single = self._cache[ckey]
             else:
-                single = self._trajectory_function(n_rec, record_every)
+                single = self._trajectory_function(n_rec, record_every, per_record)
             fn = single.map(n_batch, parallel) if n_batch > 1 else single
             self._cache[key] = fn
         return fn
 
+    def _run_pieces(self, z0, P, umax, tau, nseq, n_rec, record_every, parallel):
+        """Integrate the batch piece by piece, freezing each trajectory once it has fallen.
+
+        The horizon is cut into pieces of about :data:`FALL_CHECK_INTERVAL` s (a whole
+        number of records); after each piece, a trajectory with a non-finite state or
+        |alpha| > :data:`FALL_ANGLE` at a record leaves the batch and is held at that
+        record's state (U at the voltage before it, as
+        :meth:`SimulationResult.frozen_after_fall`; each later sample counts as saturated
+        when that U is).  A trajectory that stays up gets the same numbers, bit for bit, as
+        from one call over the whole horizon: the pieces run the same compiled (or
+        virtual-machine) steps with the state carried over exactly.
+
+        Returns Zfull (nz, n_batch, n_rec + 1), U (n_batch, n_rec) and the summed
+        saturated fraction (n_batch,).
+        """
+        nz, nb = z0.shape[1], z0.shape[0]
+        per_rec = record_every * self.Ts
+        piece = max(d for d in range(1, n_rec + 1)
+                    if n_rec % d == 0 and d * per_rec <= max(FALL_CHECK_INTERVAL, per_rec) * (1 + 1e-9))
+        steps = nb * n_rec * record_every * self.substeps
+        Zfull = np.empty((nz, nb, n_rec + 1))
+        Zfull[:, :, 0] = z0.T
+        Uo = np.empty((nb, n_rec))
+        sat = np.zeros((nb, n_rec))
+        live = np.arange(nb)
+        for j0 in range(0, n_rec, piece):
+            if not live.size:
+                break
+            fn = self._integrator(piece, record_every, live.size, parallel, steps=steps, per_record=True)
+            s0, s1 = j0 * record_every, (j0 + piece) * record_every
+            out = fn(Zfull[:, live, j0], P[live].T, umax[None, live], tau[None, live],
+                     np.ascontiguousarray(nseq[live, s0:s1]).reshape(1, -1))
+            Zfull[:, live, j0 + 1:j0 + piece + 1] = np.asarray(out[0]).reshape(nz, live.size, piece)
+            Uo[live, j0:j0 + piece] = np.asarray(out[1]).reshape(live.size, piece)
+            sat[live, j0:j0 + piece] = np.asarray(out[2]).reshape(live.size, piece)
+            alpha = Zfull[0, live, j0 + 1:j0 + piece + 1]
+            with np.errstate(invalid="ignore"):
+                down = ~np.all(np.isfinite(Zfull[:, live, j0 + 1:j0 + piece + 1]), axis=0) | (np.abs(alpha) > FALL_ANGLE)
+            keep = np.ones(live.size, bool)
+            for i in np.flatnonzero(np.any(down, axis=1)):
+                b, k = live[i], j0 + 1 + int(np.flatnonzero(down[i])[0])
+                Zfull[:, b, k + 1:] = Zfull[:, b, k:k + 1]
+                Uo[b, k:] = Uo[b, k - 1]
+                sat[b, k:] = record_every * float(abs(Uo[b, k - 1]) >= umax[b])
+                keep[i] = False
+            live = live[keep]
+        return Zfull, Uo, np.cumsum(sat, axis=1)[:, -1]
+
     # -- public ----------------------------------------------------------------------------------
     def simulate(self, x0, t_final, params=None, tau_d=0.0, sensor=None, U_max=None, xk0=None,
-                 record_every=1, parallel=None, bias=None, compute_delay=None):
+                 record_every=1, parallel=None, bias=None, compute_delay=None, stop_fallen=False):
         """``res = sim.simulate(x0, t_final, params=None, tau_d=0.0, sensor=None, U_max=None)``.
 
         Parameters
@@ -802,6 +862,12 @@ class ClosedLoopSimulator:
         compute_delay : float or array_like (n_batch,), optional
             With ``delay_per_trajectory``: the delay of each trajectory (s,
             0 <= tau < Ts); 0 by default.
+        stop_fallen : bool
+            Stop integrating a trajectory once it has fallen (|alpha| > :data:`FALL_ANGLE`, the
+            body on the ground, or a non-finite state) and hold it there, as the
+            :class:`ControllerStep` loop does (checked every :data:`FALL_CHECK_INTERVAL` s);
+            the trajectories that stay up are the same bit for bit.  By default every
+            trajectory is integrated over the whole horizon (the model has no ground).
 
         Returns
         -------
@@ -867,13 +933,17 @@ class ClosedLoopSimulator:
         z0 = np.hstack([x0, xk, np.zeros((nb, self._nd))])  # no voltage before the first sample
 
         n_rec = nsamp // record_every
-        fn = self._integrator(n_rec, record_every, nb, parallel or "serial")
-        out = fn(z0.T, P.T, umax[None, :], tau[None, :], nseq.reshape(1, -1))
-        nz = 3 + self.nk + self._nd
-        Z = np.asarray(out[0]).reshape(nz, nb, n_rec)
-        Uo = np.asarray(out[1]).reshape(nb, n_rec)
-        satfrac = np.asarray(out[2]).reshape(nb) / nsamp
-        Zfull = np.concatenate([z0.T[:, :, None], Z], axis=2)  # (nz, nb, n_rec + 1)
+        if stop_fallen:
+            Zfull, Uo, satsum = self._run_pieces(z0, P, umax, tau, nseq, n_rec, record_every, parallel or "serial")
+            satfrac = satsum / nsamp
+        else:
+            fn = self._integrator(n_rec, record_every, nb, parallel or "serial")
+            out = fn(z0.T, P.T, umax[None, :], tau[None, :], nseq.reshape(1, -1))
+            nz = 3 + self.nk + self._nd
+            Z = np.asarray(out[0]).reshape(nz, nb, n_rec)
+            Uo = np.asarray(out[1]).reshape(nb, n_rec)
+            satfrac = np.asarray(out[2]).reshape(nb) / nsamp
+            Zfull = np.concatenate([z0.T[:, :, None], Z], axis=2)  # (nz, nb, n_rec + 1)
         zf = Zfull[:, :, -1]
         with np.errstate(invalid="ignore", over="ignore"):
             u_last = np.clip((self._Cu @ zf[3:3 + self.nk] if self.nk else 0.0) - self._Du * zf[0], -umax,
