@@ -21,8 +21,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["FrontSection", "front_section", "front_markers", "front_figure", "front_table", "front_json",
-           "FrontRecommendation", "recommend_from_front"]
+__all__ = ["FrontSection", "front_section", "requirements_front", "front_markers", "front_figure", "front_table",
+           "front_json", "FrontRecommendation", "recommend_from_front"]
 
 
 @dataclass(frozen=True)
@@ -84,17 +84,28 @@ class FrontSection:
     requirements: object
 
 
+def requirements_front(parameter_set, requirements=None, context=None):
+    """front = requirements_front(ps): the front of the requirements' order, sampling time, delay and budget
+    (:func:`synth.fixed.pareto.pareto_front`)."""
+    from synth.fixed.pareto import pareto_front
+    from synth.fixed.sampled import SampledContext, requirements_spec
+
+    req = requirements or parameter_set.requirements
+    ctx = context or SampledContext(parameter_set, requirements_spec(req), order=req.order)
+    return pareto_front(parameter_set, order=req.order, spec=ctx.spec, ks_max=req.ks_max, context=ctx)
+
+
 def front_section(parameter_set, others=(), requirements=None, front=None):
     """section = front_section(ps, [(key, K_continuous), ...]): the front and where ``others`` sit
-    (``front``: the requirements' front when already traced, e.g. by the choice of the sampling time)."""
-    from synth.fixed.pareto import pareto_front
+    (``front``: the requirements' front when already traced, e.g. by the choice of the sampling time
+    or by :func:`requirements_front`)."""
     from synth.fixed.sampled import SampledContext, requirements_spec
 
     req = requirements or parameter_set.requirements
     spec = requirements_spec(req) if front is None else front.spec
     ctx = SampledContext(parameter_set, spec, order=req.order)
     if front is None:
-        front = pareto_front(parameter_set, order=req.order, spec=spec, ks_max=req.ks_max, context=ctx)
+        front = requirements_front(parameter_set, req, ctx)
     return FrontSection(front, front_markers(parameter_set, others, req, ctx), req)
 
 

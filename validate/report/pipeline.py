@@ -352,6 +352,10 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
         # representative cases plus the binding ones, certified on all), each case's own
         # full-order optimum (in chunks of cases)
         req = parameter_set.requirements
+        # the sampled loop's front first: the longest job, and it needs only the vehicle (where
+        # the other designs sit on it is a job of its own, once they are known)
+        from validate.report.front import FrontSection, front_markers, requirements_front
+        front_job = pool.submit(requirements_front, parameter_set) if rates is None else None
         limit_jobs = [pool.submit(case_limits, tuple((c.name, c.parameters) for c in chunk), req.ts,
                                   req.tau / req.ts)
                       for chunk in _chunks(parameter_set.cases, LIMIT_CHUNK)]
@@ -432,14 +436,12 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
         start = ticks()
         heartbeat.track(f"validation of {n_assess} controllers on {len(parameter_set.cases)} load cases",
                         lambda: (ticks() - start, n_assess * per_job), unit="controller-case checks")
-        # then the longest jobs first, so that none of them starts last: the sampled loop's front
-        # (it needs only the controllers known now), the RH-inf assessments (their fast modes make
+        # then the longest jobs first, so that none of them starts last: where the printed and
+        # reduced controllers sit on the front, the RH-inf assessments (their fast modes make
         # the recoverable-tilt simulations long); each search's own jobs when it is done; the many
         # short assessments (printed and reduced controllers) last
-        from validate.report.front import front_markers, front_section
-        front_job = pool.submit(front_section, parameter_set,
-                                tuple((k.key, k.ss) for k in controllers if k.origin in ("paper", "reduced")),
-                                None, None if rates is None else rates.chosen.front)
+        others_job = pool.submit(front_markers, parameter_set,
+                                 tuple((k.key, k.ss) for k in controllers if k.origin in ("paper", "reduced")))
         case_limit_rows = [row for job in limit_jobs for row in job.result()]
         phys_limits = {name: limit for name, limit, _ in case_limit_rows}
         delayed_limits = {name: delayed for name, _, delayed in case_limit_rows if delayed is not None}
@@ -467,7 +469,8 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
                            for k in fixed_controllers if k.key == "fixed:2"), None) if paper else None
         # where the fixed-structure designs sit on the front: a job, not after the pool
         markers_job = pool.submit(front_markers, parameter_set, tuple((k.key, k.ss) for k in fixed_controllers))
-        front = front_job.result()
+        front = FrontSection(rates.chosen.front if front_job is None else front_job.result(), others_job.result(),
+                             parameter_set.requirements)
         recovery_jobs = _front_recovery(pool, front, parameter_set, phys_limits,
                                         delayed_limits or phys_limits)
         proof_job = _front_proof(pool, front, parameter_set) if prove else None
