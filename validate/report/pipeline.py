@@ -340,9 +340,11 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
     if req.choose:
         parameter_set, rates = _choose_rate(parameter_set, workers, scheduler, stage)
     stage("derive")
-    # The nonlinear model's CasADi function (derived once, or loaded from the cache): the worker
-    # processes forked now inherit it instead of each deriving it again.
+    # The nonlinear model's CasADi function (derived once, or loaded from the cache) and the
+    # linearisation's numeric functions: the worker processes forked now inherit them instead of
+    # each deriving them again.
     disturbed_dynamics_function()
+    linear_plant(parameter_set.nominal, "nominal")
     weights = default_weights(parameter_set)
     with executor(workers, scheduler) as pool:
         # the jobs that need only the vehicle start now, while this process derives, designs and
