@@ -203,8 +203,12 @@ def _exact_polish(theta, value, struct, w0, plants, weights, maxiter=50):
 
     The epigraph form of the grid polish (:func:`synth.fixed.local.polish`), on exact norms:
 
-        minimise t  subject to  log t >= log gamma_i(theta)    (objective plants)
+        minimise s  subject to  s >= log gamma_i(theta)    (objective plants)
                                 -abscissa_j(theta)/w0 >= STABILITY_MARGIN   (every design plant)
+
+    (s = log t: the epigraph variable on the scale of the constraints; with t itself, of the
+    size of the norms, SLSQP took three restarts and 123 iterations to the same point on the
+    own vehicle's order 1, against one run of 39),
 
     with gamma_i = :func:`derive.lti.hinf_norm` of the weighted objective and its gradient
     exact at the peak frequency (the gradient of a simple largest singular value at a fixed
@@ -214,7 +218,7 @@ def _exact_polish(theta, value, struct, w0, plants, weights, maxiter=50):
     load-box corner onto the boundary (abscissa -2e-6 and -1e-8 on two BLAS kernels, its norm
     finite on one and infinite on the other), and a derivative-free simplex with that margin as a
     barrier stopped wherever it met it (74.81 and 76.21 on two kernels); the KKT point of this
-    problem is the same on every kernel (74.810347 under Haswell, Sandybridge and Nehalem, also from
+    problem is the same on every kernel (74.810347 under Haswell, Sandybridge, Prescott and Nehalem, also from
     inputs perturbed by 1e-14; coefficients within 5e-6).  SLSQP is restarted where it stops short
     (:data:`EXACT_POLISH_RESTARTS`).  A result is kept if it keeps the margin and is better than
     the start, or the start lacks the margin.
@@ -244,7 +248,7 @@ def _exact_polish(theta, value, struct, w0, plants, weights, maxiter=50):
 
     def con_perf(z):
         g = np.array([gw[0] for gw in norms(z[:-1] * scale)])
-        return np.log(z[-1]) - np.log(np.where(np.isfinite(g), g, 1e300))
+        return z[-1] - np.log(np.where(np.isfinite(g), g, 1e300))
 
     def con_perf_jac(z):
         t = z[:-1] * scale
@@ -256,7 +260,7 @@ def _exact_polish(theta, value, struct, w0, plants, weights, maxiter=50):
             fd = frequency_data(plants, weights, [w], w0)
             _, dlog = log_objective_and_gradient(t, struct, fd, [k])
             J[r, :-1] = -dlog[0] * scale
-        J[:, -1] = 1.0 / z[-1]
+        J[:, -1] = 1.0
         return J
 
     def con_stab(z):
@@ -283,8 +287,8 @@ def _exact_polish(theta, value, struct, w0, plants, weights, maxiter=50):
     # active constraints are nearly dependent and its line search can stop short: it is restarted from
     # where it stopped (at most RESTARTS times) until it ends converged or gains nothing
     for _ in range(1 + EXACT_POLISH_RESTARTS):
-        z0 = np.concatenate([best_x / scale, [best_g if np.isfinite(best_g) else
-                                              float(np.nanmax(np.exp(-con_perf(np.append(best_x / scale, 1.0)))))]])
+        z0 = np.concatenate([best_x / scale, [math.log(best_g) if np.isfinite(best_g) else
+                                              float(np.nanmax(-con_perf(np.append(best_x / scale, 0.0))))]])
         with np.errstate(all="ignore"):
             res = scipy.optimize.minimize(
                 lambda z: z[-1], z0, jac=lambda z: np.eye(z.size)[-1], method="SLSQP",
