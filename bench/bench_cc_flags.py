@@ -1,12 +1,15 @@
-"""Benchmark by hand: what the portable compile flags of the simulators cost against -O3 -march=native.
+"""Benchmark by hand: what the portable compile flags of the simulators cost against other flags.
 
 The simulators are compiled with ``validate.simulator.CC_FLAGS`` (the architecture's portable
 instruction set, ``-ffp-contract=off``), so that every CPU computes the same bits and a shared
-cache never holds code another CPU cannot run.  The peer in the same run is the previous choice,
-``-O3 -march=native``: the same batch (paper:R15 and paper:ncfmr2, 256 trajectories, 10 s, tilts
-0.5-8 deg) is simulated with each, in fresh caches, and the wall time of the simulation (compile
-excluded) is printed as a ratio, with the largest difference of the trajectories (zero where the
-host has no FMA; rounding-level otherwise).
+cache never holds code another CPU cannot run.  The peers in the same run are the earlier
+choices, ``-O2 -ffp-contract=off`` (the same bits: without contraction or fast-math, the
+optimisation level does not change the arithmetic) and ``-O3 -march=native``: the same batch
+(paper:R15 and paper:ncfmr2, 256 trajectories, 10 s, tilts 0.5-8 deg) is simulated with each, in
+fresh caches; printed are the compile time (a cold cache pays it once per controller and horizon),
+the wall time of the simulation as a ratio to the portable flags', and the largest difference of
+the trajectories (zero against -O2; zero against -march=native where the host has no FMA,
+rounding-level otherwise).
 
 Run: python3 bench/bench_cc_flags.py [--batch 256] [--repeat 3]
 """
@@ -26,20 +29,22 @@ import derive  # noqa: E402
 import validate.simulator as simulator  # noqa: E402
 from derive.controllers import load_controller  # noqa: E402
 
-PEER = ("-O3", "-march=native")
+PEERS = (("-O2", "-ffp-contract=off"), ("-O3", "-march=native"))
 
 
 def _run(flags, K, x0, params, cache, repeat):
     simulator.CC_FLAGS = flags
     os.environ["FLYWHEEL_BIKE_CACHE"] = cache
     sim = simulator.ClosedLoopSimulator(K)
-    res = sim.simulate(x0, 10.0, params=params)          # compiles (not timed)
+    t0 = time.perf_counter()
+    res = sim.simulate(x0, 10.0, params=params)          # generates and compiles (timed apart)
+    compile_time = time.perf_counter() - t0
     best = float("inf")
     for _ in range(repeat):
         t0 = time.perf_counter()
         res = sim.simulate(x0, 10.0, params=params)
         best = min(best, time.perf_counter() - t0)
-    return best, np.asarray(res.alpha)
+    return compile_time - best, best, np.asarray(res.alpha)
 
 
 def main():
@@ -54,12 +59,15 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         for name in ("paper:R15", "paper:ncfmr2"):
             K = load_controller(name).ss
-            t_port, a_port = _run(portable, K, x0, params, os.path.join(tmp, name + "-portable"), args.repeat)
-            t_peer, a_peer = _run(PEER, K, x0, params, os.path.join(tmp, name + "-native"), args.repeat)
-            with np.errstate(invalid="ignore"):
-                diff = float(np.nanmax(np.abs(a_port - a_peer)))
-            print(f"{name:14s} {' '.join(portable):24s} {t_port:7.3f} s   {' '.join(PEER):20s} {t_peer:7.3f} s   "
-                  f"ratio portable/native {t_port / t_peer:5.2f}   max |alpha difference| {diff:.2e} rad")
+            c_port, t_port, a_port = _run(portable, K, x0, params, os.path.join(tmp, name + "-portable"),
+                                          args.repeat)
+            print(f"{name:14s} {' '.join(portable):22s} compile {c_port:6.2f} s, simulate {t_port:7.3f} s")
+            for k, peer in enumerate(PEERS):
+                c_peer, t_peer, a_peer = _run(peer, K, x0, params, os.path.join(tmp, f"{name}-peer{k}"), args.repeat)
+                with np.errstate(invalid="ignore"):
+                    diff = float(np.nanmax(np.abs(a_port - a_peer)))
+                print(f"{'':14s} {' '.join(peer):22s} compile {c_peer:6.2f} s, simulate {t_peer:7.3f} s   "
+                      f"ratio portable/peer {t_port / t_peer:5.2f}   max |alpha difference| {diff:.2e} rad")
     simulator.CC_FLAGS = portable
 
 

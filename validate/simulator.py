@@ -104,9 +104,12 @@ VM_MAX_STEPS = 25_000
 #: contraction of a*b + c into a fused multiply-add, so that the generated code gives the same
 #: bits on every CPU of the architecture (``-march=native`` did not: FMA where the host has it,
 #: and AVX-512 code that another CPU sharing the cache cannot run).  The C export uses the same
-#: ``-ffp-contract=off``.  ``bench/bench_simulator.py`` measures the cost against ``-O3
+#: ``-ffp-contract=off``.  ``-O1``: without contraction or fast-math the optimisation level does not
+#: change the arithmetic (the same bits as ``-O2``), and it compiles in about 0.8 of the time with
+#: the same simulation speed (a cold cache compiles some twenty simulators for the paper's run).
+#: ``bench/bench_cc_flags.py`` measures compile and simulation times against ``-O2`` and ``-O3
 #: -march=native``.
-CC_FLAGS = ("-O2", "-ffp-contract=off")
+CC_FLAGS = ("-O1", "-ffp-contract=off")
 
 
 @dataclass(frozen=True)
@@ -511,7 +514,7 @@ class ClosedLoopSimulator:
         period has without a delay.
     jit : bool
         Generate C code for the batch integrator (casadi.CodeGenerator),
-        compile it with the system C compiler (``cc -O3``) into a cache
+        compile it with the system C compiler (:data:`CC_FLAGS`) into a cache
         directory and load it with ``casadi.external`` (about 10x faster than
         CasADi's virtual machine); falls back to the virtual machine, with a
         note on stderr, when no compiler works.  Batches of at most
