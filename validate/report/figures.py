@@ -93,7 +93,8 @@ def tilt_response_figure(path, title, curves, t_final=20.0, initial_tilt_deg=2.0
     x0 = [np.radians(initial_tilt_deg), 0.0, 0.0]
     for col, limit in enumerate((UNLIMITED_VOLTAGE, U_max)):
         for label, K, params in curves:
-            res = simulate(K, x0, t_final, params=params, U_max=limit)
+            # cut at 30 deg below: a trajectory that has fallen need not be integrated on
+            res = simulate(K, x0, t_final, params=params, U_max=limit, stop_fallen=True)
             alpha = np.degrees(res.alpha[0])
             u = res.U[0].copy()
             speed = res.delta_dot[0].copy()
