@@ -74,3 +74,18 @@ def test_bad_inputs(ps):
         robust_stability_box(K, ps.nominal, box=(0, 10))
     with pytest.raises(InputError, match="samples, local_searches"):
         robust_stability_box(K, ps.nominal, samples=0)
+
+
+@pytest.mark.parametrize("name", ["R15", "bstmr5", "zilouchian2", "ncfmr2"])
+def test_the_off_axis_abscissa_alone_is_the_classifications(ps, name):
+    # the local search's objective: the same number as classify_poles' abscissa_off_boundary, bit
+    # for bit, at points of the box (R15 and its reductions keep a pole on the axis everywhere)
+    from derive.loadbox import load_box_of
+    from validate.robustness import _ClosedLoopSpectrum
+
+    spectrum = _ClosedLoopSpectrum(load_controller(f"paper:{name}").ss)
+    box = load_box_of(ps)
+    rng = np.random.default_rng(7)
+    for m, h in zip(rng.uniform(*box.load_mass, 40), rng.uniform(*box.h_b, 40)):
+        p = box.parameters(ps.nominal, m, h, validate=False)
+        assert spectrum.abscissa_off_axis(p) == spectrum(p)[1]

@@ -75,6 +75,16 @@ class _ClosedLoopSpectrum:
         """The first entry of ``self(params)`` alone (the largest real part of the same eigenvalues)."""
         return float(np.max(np.linalg.eigvals(self.matrix(params)).real))
 
+    def abscissa_off_axis(self, params):
+        """The second entry of ``self(params)`` alone: the largest real part of the poles off the axis
+        (beyond :func:`derive.lti.stability_tolerance`), from the same eigenvalues and tolerance
+        without the rest of the classification (the order of the poles and the semisimplicity of
+        those on the axis)."""
+        M = self.matrix(params)
+        re = np.linalg.eigvals(M).real
+        off = re[~(np.abs(re) <= stability_tolerance(M))]
+        return float(np.max(off)) if off.size else -math.inf
+
 
 def _max_real(controller, params):
     return _ClosedLoopSpectrum(controller)(params)
@@ -193,7 +203,7 @@ def robust_stability_box(controller, nominal=None, box=None, samples=512, seed=0
 
         def neg(q):
             p = box.parameters(nominal, *np.clip(q, lo, hi), validate=False)
-            return -(spectrum.abscissa(p) if index == 0 else spectrum(p)[index])
+            return -(spectrum.abscissa(p) if index == 0 else spectrum.abscissa_off_axis(p))
 
         for q0 in starts:
             if not np.all(hi > lo):
