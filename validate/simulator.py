@@ -83,8 +83,9 @@ from derive.params import DYNAMIC_PARAMETER_NAMES, VehicleParameters, load_param
 from derive.lti import as_siso, closed_loop_system
 
 __all__ = ["SensorModel", "BOARD_SENSOR", "NO_SENSOR_ERRORS", "SuccessRule", "RECOVERED", "RECOVERED_ON_BOARD",
-           "ALPHA_BAND_DEG", "FALL_ANGLE", "FALL_CHECK_INTERVAL", "check_compute_delay", "ControllerStep", "DiscreteStep", "SimulationResult",
-           "ClosedLoopSimulator", "simulate", "reference_trajectory", "closed_loop_rhs", "residualise_fast_modes"]
+           "ALPHA_BAND_DEG", "FALL_ANGLE", "FALL_CHECK_INTERVAL", "check_compute_delay", "ControllerStep",
+           "DiscreteStep", "SimulationResult", "ClosedLoopSimulator", "simulate", "reference_trajectory",
+           "closed_loop_rhs", "residualise_fast_modes"]
 
 NP = len(DYNAMIC_PARAMETER_NAMES)
 #: Stable controller modes faster than this (rad/s) are residualised for simulation
@@ -821,9 +822,9 @@ class ClosedLoopSimulator:
             Zfull[:, live, j0 + 1:j0 + piece + 1] = np.asarray(out[0]).reshape(nz, live.size, piece)
             Uo[live, j0:j0 + piece] = np.asarray(out[1]).reshape(live.size, piece)
             sat[live, j0:j0 + piece] = np.asarray(out[2]).reshape(live.size, piece)
-            alpha = Zfull[0, live, j0 + 1:j0 + piece + 1]
+            block = Zfull[:, live, j0 + 1:j0 + piece + 1]
             with np.errstate(invalid="ignore"):
-                down = ~np.all(np.isfinite(Zfull[:, live, j0 + 1:j0 + piece + 1]), axis=0) | (np.abs(alpha) > FALL_ANGLE)
+                down = ~np.all(np.isfinite(block), axis=0) | (np.abs(block[0]) > FALL_ANGLE)
             keep = np.ones(live.size, bool)
             for i in np.flatnonzero(np.any(down, axis=1)):
                 b, k = live[i], j0 + 1 + int(np.flatnonzero(down[i])[0])
