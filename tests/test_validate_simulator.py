@@ -259,10 +259,10 @@ def test_stop_fallen_freezes_the_fallen_and_keeps_the_others_bit_for_bit(ncfmr2,
         assert np.array_equal(cut.alpha[b, :k + 1], whole.alpha[b, :k + 1])
         assert np.all(cut.alpha[b, k:] == whole.alpha[b, k]) and np.all(cut.delta_dot[b, k:] == whole.delta_dot[b, k])
         assert np.all(cut.U[b, k:] == whole.U[b, k - 1])
-        # saturated before the fall as in the whole run, and the held U (at the limit) saturated after it
+        # the held U is at the limit, so every sample after the fall counts as saturated
+        n_rec = len(whole.time) - 1
         assert abs(cut.U[b, k - 1]) == pytest.approx(nominal.U_max)
-        assert cut.saturated_fraction[b] >= (k - 1) / len(whole.time) * np.mean(
-            np.abs(whole.U[b, :k]) >= nominal.U_max * (1 - 1e-9))
+        assert (n_rec - k) / n_rec <= cut.saturated_fraction[b] <= 1.0
         assert not RECOVERED.holds(cut)[b] and not cut.diverged[b]
     assert list(RECOVERED.holds(cut)) == list(RECOVERED.holds(whole))
 
