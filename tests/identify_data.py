@@ -14,13 +14,14 @@ does on the board.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import casadi as ca
 import control as ct
 import numpy as np
 
-from derive.casadi_model import rk4_hold_function
+from derive.casadi_model import BufferedFunction, rk4_hold_function
 from derive.linearize import linear_plant
 from validate.simulator import BOARD_SENSOR
 
@@ -41,30 +42,43 @@ def _prbs(rng, n, level, min_hold, max_hold):
     return u
 
 
-def _integrate(x, u_prev, u, p, delay, clamped):
-    """One sample: x after TS with u_prev for ``delay`` then u; also the integral of delta_dot."""
+@functools.lru_cache(maxsize=None)
+def _sample_function(clamped, delayed):
+    """One sample of the bench as one casadi.Function of (x, u_prev, u, p, delay): [x_next; the
+    integral of delta_dot over the sample (trapezoids of the substeps)].  Without delay, SUB RK4
+    substeps with u; with it, ``delay`` s of u_prev, the rest of the first substep and SUB - 1
+    substeps with u (the previous U stays on for the delay after each sample)."""
     F = rk4_hold_function(TS / SUB, 1, name="identify_test_step", clamped=clamped)
     Fd = rk4_hold_function(None, 1, name="identify_test_delay", clamped=clamped)
+    x = ca.MX.sym("x", F.size1_in(0))
+    u_prev, u, delay = ca.MX.sym("u_prev"), ca.MX.sym("u"), ca.MX.sym("delay")
+    p = ca.MX.sym("p", F.size1_in(2))
     k = 0 if clamped else 2
-    x = ca.DM(x)
-    integral = 0.0
-    if delay > 0:
-        x1 = Fd(x, u_prev, p, delay)
-        integral += 0.5 * delay * float(x[k] + x1[k])
-        x = x1
-        # the rest of the first substep and the remaining substeps with u
+    xk = x
+    integral = ca.MX(0.0)
+    if delayed:
+        x1 = Fd(xk, u_prev, p, delay)
+        integral += 0.5 * delay * (xk[k] + x1[k])
+        xk = x1
         rest = TS / SUB - delay
-        x1 = Fd(x, u, p, rest)
-        integral += 0.5 * rest * float(x[k] + x1[k])
-        x = x1
+        x1 = Fd(xk, u, p, rest)
+        integral += 0.5 * rest * (xk[k] + x1[k])
+        xk = x1
         n = SUB - 1
     else:
         n = SUB
     for _ in range(n):
-        x1 = F(x, u, p)
-        integral += 0.5 * TS / SUB * float(x[k] + x1[k])
-        x = x1
-    return np.asarray(x).ravel(), integral
+        x1 = F(xk, u, p)
+        integral += 0.5 * TS / SUB * (xk[k] + x1[k])
+        xk = x1
+    fn = ca.Function("identify_test_sample", [x, u_prev, u, p, delay], [ca.vertcat(xk, integral)])
+    return BufferedFunction(fn)
+
+
+def _integrate(x, u_prev, u, p, delay, clamped):
+    """One sample: x after TS with u_prev for ``delay`` then u; also the integral of delta_dot."""
+    out = _sample_function(clamped, delay > 0)(x, u_prev, u, p, delay)
+    return out[:-1], float(out[-1])
 
 
 def _sensor(rng, alpha, bias_deg):
@@ -83,7 +97,7 @@ def _encoder(delta):
 def clamped_log(vehicle, rng, duration=20.0, delay=0.002, level=6.0):
     n = int(round(duration / TS)) + 1
     u = np.clip(_prbs(rng, n, level, 30, 120), -vehicle.U_max, vehicle.U_max)
-    p = ca.DM(vehicle.vector())
+    p = np.asarray(vehicle.vector(), float)
     x = np.zeros(1)
     delta = np.zeros(n)
     for i in range(n - 1):
@@ -98,7 +112,7 @@ def balancing_log(vehicle, rng, duration=20.0, delay=0.002, bias_deg=0.3, level=
     K, _, _ = ct.lqr(plant.ss.A, plant.ss.B, np.diag([100.0, 1.0, 1e-3]), np.array([[1.0]]))
     K = np.asarray(K).ravel()
     exc = _prbs(rng, n, level, 5, 40)
-    p = ca.DM(vehicle.vector())
+    p = np.asarray(vehicle.vector(), float)
     x = np.array([math.radians(1.0), 0.0, 0.0])
     t = np.arange(n) * TS
     alpha = np.zeros(n)
@@ -136,7 +150,7 @@ def sil_balancing_log(vehicle, step, rng, duration=20.0, delay=0.002, bias_deg=0
     """
     n = int(round(duration / TS)) + 1
     exc = _prbs(rng, n, level, 5, 40)
-    p = ca.DM(vehicle.vector())
+    p = np.asarray(vehicle.vector(), float)
     x = np.array([math.radians(1.0), 0.0, 0.0])
     alpha = np.zeros(n)
     u = np.zeros(n)
@@ -155,7 +169,7 @@ def sil_balancing_log(vehicle, step, rng, duration=20.0, delay=0.002, bias_deg=0
 
 def hanging_log(vehicle, rng, duration=20.0, bias_deg=-0.2, swing_deg=40.0, with_delta_dot=True):
     n = int(round(duration / TS)) + 1
-    p = ca.DM(vehicle.vector())
+    p = np.asarray(vehicle.vector(), float)
     x = np.array([math.pi + math.radians(swing_deg), 0.0, 0.0])
     alpha = np.zeros(n)
     delta = np.zeros(n)
