@@ -19,19 +19,15 @@ retyped.
 (see :meth:`derive.params.VehicleParameters.vector`).
 
 The sympy derivation takes seconds; the generated function is therefore kept
-(CasADi's own serialisation) in the cache directory (``FLYWHEEL_BIKE_CACHE``,
-default ``~/.cache/flywheel-bike``) under a hash of the source of
-:mod:`derive.mechanics` and this module and of the CasADi version, so a new
-process loads it instead of deriving again; any change of the equations
-changes the hash.
+(CasADi's own serialisation) in the cache directory (:mod:`derive.cache`) under
+a hash of the source of :mod:`derive.mechanics` and this module and of the
+CasADi version, so a new process loads it instead of deriving again; any change
+of the equations changes the hash.
 """
 
 from __future__ import annotations
 
 import functools
-import hashlib
-import os
-import tempfile
 from pathlib import Path
 
 import casadi as ca
@@ -39,6 +35,9 @@ import numpy as np
 import sympy as sp
 
 from . import mechanics
+from .cache import cache_entry
+from .errors import InputError
+from .io import atomic_write_text
 from .mechanics import equations_of_motion
 
 __all__ = ["dynamics_function", "disturbed_dynamics_function", "clamped_dynamics_function", "clamped_rhs", "sympy_to_casadi",
@@ -68,10 +67,8 @@ def sympy_to_casadi(args, exprs, casadi_args):
 
 
 def _cache_path():
-    base = os.environ.get("FLYWHEEL_BIKE_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "flywheel-bike")
-    text = Path(mechanics.__file__).read_bytes() + Path(__file__).read_bytes() + ca.__version__.encode()
-    return Path(base) / f"dynamics_{hashlib.sha256(text).hexdigest()[:20]}.casadi"
+    return cache_entry("dynamics", ".casadi", Path(mechanics.__file__).read_bytes(), Path(__file__).read_bytes(),
+                       ca.__version__)
 
 
 @functools.lru_cache(maxsize=None)
@@ -80,19 +77,15 @@ def disturbed_dynamics_function():
 
     Loaded from the cache directory when present (see the module docstring).
     """
+    path = _cache_path()
     try:
-        path = _cache_path()
         return ca.Function.deserialize(path.read_text(encoding="ascii"))
     except (OSError, RuntimeError, UnicodeDecodeError):
         pass
     fn = _derive_disturbed_dynamics()
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-        with os.fdopen(fd, "w", encoding="ascii") as fh:
-            fh.write(fn.serialize())
-        os.replace(tmp, path)
-    except OSError:  # a read-only cache only costs time
+        atomic_write_text(path, fn.serialize())
+    except (OSError, InputError):  # a read-only cache (or something odd in its place) only costs time
         pass
     return fn
 

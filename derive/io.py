@@ -27,7 +27,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["atomic_write_text", "atomic_replace_dir", "to_jsonable", "dumps_json", "progress",
+__all__ = ["atomic_write_text", "atomic_write_bytes", "atomic_replace_dir", "to_jsonable", "dumps_json", "progress",
            "check_output_path", "output_path_problems", "check_input_file", "input_file_problem", "decode_utf8",
            "clean_stale_siblings", "OWNER_MARKER", "Heartbeat", "format_bytes", "free_space", "check_free_space",
            "describe_os_error", "OutputPlace", "output_place", "check_output_place"]
@@ -45,13 +45,18 @@ def _umask():
 
 
 def atomic_write_text(path, text):
-    """Write ``text`` to ``path`` atomically (temporary file, then rename).
+    """Write ``text`` to ``path`` atomically (temporary file, then rename), as UTF-8.
 
     Only a regular file (or nothing) at ``path`` is replaced: a symbolic link,
     directory, FIFO or device there raises :class:`~derive.errors.InputError`
     (see :func:`check_output_path`), so nothing is replaced or written through.
     An ``OSError`` (a full disk) removes the temporary file and names ``path``.
     """
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_bytes(path, data):
+    """Write the bytes ``data`` to ``path`` atomically; otherwise as :func:`atomic_write_text`."""
     path = Path(path)
     problems = output_path_problems(path, "file", what="output")
     if problems:
@@ -60,8 +65,8 @@ def atomic_write_text(path, text):
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
         os.chmod(tmp, 0o666 & ~_umask())

@@ -7,7 +7,8 @@ symbolically in the parameters.  The flywheel angle δ is cyclic (it does not
 appear in the equations), so its column is checked to be zero and dropped,
 leaving the paper's states x = [α, α̇, δ̇].
 
-The symbolic work is done once (:func:`linearization` is cached); numeric
+The symbolic work is done once (:func:`linearization` is cached, in the process and in the
+cache directory); numeric
 plants for any parameter set come from lambdified matrices in microseconds
 (:func:`linear_plant`).
 
@@ -26,12 +27,16 @@ D. T. Vu and T. H. Nguyen, Math. Probl. Eng. 2021, 6693807, eqs. (11)–(13).
 from __future__ import annotations
 
 import functools
+import platform
 from dataclasses import dataclass
+from pathlib import Path
 
 import control as ct
 import numpy as np
 import sympy as sp
 
+from .cache import cached_derivation
+from . import mechanics
 from .errors import SystemTypeError
 from .mechanics import VehicleLagrangian, symbols
 from .params import VehicleParameters
@@ -95,8 +100,13 @@ class Linearization:
 
 @functools.lru_cache(maxsize=None)
 def linearization():
-    """The cached symbolic :class:`LinearModel` (derived once per process)."""
-    return Linearization().linearize()
+    """The symbolic :class:`LinearModel`, derived once: a process loads it from the cache directory
+    (:func:`derive.cache.cached_derivation`) when an earlier one derived it from the same equations
+    (under a hash of :mod:`derive.mechanics`, this module and the sympy and Python versions);
+    otherwise about 0.7 s of sympy work before the first plant."""
+    parts = (Path(mechanics.__file__).read_bytes(), Path(__file__).read_bytes(), sp.__version__,
+             platform.python_version())
+    return cached_derivation("linearization", parts, lambda: Linearization().linearize(), LinearModel)
 
 
 def printed_matrices():

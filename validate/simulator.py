@@ -74,6 +74,7 @@ import casadi as ca
 import control as ct
 import numpy as np
 
+from derive.cache import cache_dir
 from derive.casadi_model import BufferedFunction, disturbed_dynamics_function, rk4_hold_function
 from derive.errors import InputError, SystemTypeError
 from derive.io import progress
@@ -963,10 +964,9 @@ class ClosedLoopSimulator:
 
 
 def _cache_dir():
-    base = os.environ.get("FLYWHEEL_BIKE_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "flywheel-bike")
+    base = cache_dir()
     os.makedirs(base, exist_ok=True)
-    return base
+    return str(base)
 
 
 @functools.lru_cache(maxsize=None)

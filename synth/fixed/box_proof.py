@@ -191,8 +191,8 @@ class _Model:
     n_den: int            # number of coefficients of D below the leading 1
 
 
-@functools.lru_cache(maxsize=None)
-def _model(inertia):
+def _model_expressions(inertia):
+    """(other names, coefficients, their d/d load mass, their d/d h_b, deg D, arguments): sympy."""
     import sympy as sp
 
     from derive.linearize import linearization
@@ -215,14 +215,35 @@ def _model(inertia):
     coefs = [c / lead for c in den.all_coeffs()[1:]] + [c / lead for c in num.all_coeffs()[:-1]]
     coefs = [sp.cancel(sp.sympify(c).subs(sub, simultaneous=True)) for c in coefs]
     others = tuple(n for n in sym if n != "h_b" and not (inertia == "point_mass" and n == "I_b"))
-    args = [mass, sym["h_b"]] + [sym[n] for n in others]
+    args = (mass, sym["h_b"]) + tuple(sym[n] for n in others)
+    return (others, tuple(coefs), tuple(sp.diff(c, mass) for c in coefs), tuple(sp.diff(c, sym["h_b"]) for c in coefs),
+            den.degree(), args)
+
+
+@functools.lru_cache(maxsize=None)
+def _model(inertia):
+    """The coefficient functions of the inertia rule; their symbolic derivation (some 2 s of sympy) is
+    kept in the cache directory (:func:`derive.cache.cached_derivation`, under a hash of this
+    module, the linearisation's modules and the sympy and Python versions)."""
+    import platform
+    from pathlib import Path
+
+    import sympy as sp
+
+    import derive.linearize
+    import derive.mechanics
+    from derive.cache import cached_derivation
+
+    parts = tuple(Path(m.__file__).read_bytes() for m in (derive.mechanics, derive.linearize)) + (
+        Path(__file__).read_bytes(), sp.__version__, platform.python_version(), inertia)
+    others, coefs, d_mass, d_height, n_den, args = cached_derivation(
+        "box_proof_model", parts, lambda: _model_expressions(inertia), tuple)
     mods = [{"mpf": arb}, "mpmath"]
 
     def compile_(exprs):
-        return sp.lambdify(args, exprs, modules=mods, cse=True)
+        return sp.lambdify(list(args), list(exprs), modules=mods, cse=True)
 
-    return _Model(others, compile_(coefs), compile_([sp.diff(c, mass) for c in coefs]),
-                  compile_([sp.diff(c, sym["h_b"]) for c in coefs]), den.degree())
+    return _Model(others, compile_(coefs), compile_(d_mass), compile_(d_height), n_den)
 
 
 def _interval(lo, hi):
