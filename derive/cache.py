@@ -3,7 +3,8 @@
 The directory is ``FLYWHEEL_BIKE_CACHE`` when set, else ``$XDG_CACHE_HOME/flywheel-bike``,
 else ``~/.cache/flywheel-bike``.  It holds the vehicle's symbolic linearisation
 (:func:`derive.linearize.linearization`), its nonlinear CasADi model
-(:func:`derive.casadi_model.disturbed_dynamics_function`) and the compiled simulators
+(:func:`derive.casadi_model.disturbed_dynamics_function`), the box proof's coefficient
+expressions (:mod:`synth.fixed.box_proof`) and the compiled simulators
 (:mod:`validate.simulator`).  Every entry is named by a hash of everything it is derived from
 (the source of the modules that derive it and the versions of the libraries that do), so an
 entry of other equations or of another library version is never read; each is written

@@ -222,7 +222,7 @@ def _model_expressions(inertia):
 
 @functools.lru_cache(maxsize=None)
 def _model(inertia):
-    """The coefficient functions of the inertia rule; their symbolic derivation (some 2 s of sympy) is
+    """The coefficient functions of the inertia rule; their symbolic derivation (about 0.8 s of sympy) is
     kept in the cache directory (:func:`derive.cache.cached_derivation`, under a hash of this
     module, the linearisation's modules and the sympy and Python versions)."""
     import platform
