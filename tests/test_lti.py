@@ -231,6 +231,12 @@ def test_hinf_norm_bounds_a_dense_grid_and_is_attained(seed, n, p, feedthrough):
     assert at == pytest.approx(gamma, rel=1e-9)                       # attained where it says
     assert not hamiltonian_has_axis_eigs(sys, gamma * 1.01)
     assert float(ct.linfnorm(sys, tol=1e-6)[0]) == pytest.approx(gamma, rel=1e-5)
+    # without the cross-checks: the Hamiltonian's own bracket [g, (1 + 2 rtol) g] of the norm, and a
+    # gain evaluated where it says (the value a design's grid refinement places its points at)
+    g2, omega2 = hinf_norm(sys, cross_check=False)
+    assert gamma / (1 + 2e-9) <= g2 <= gamma * (1 + 2e-9)
+    at2 = np.linalg.norm(np.asarray(sys.D)) if math.isinf(omega2) else dense_gain(sys, [omega2])[0]
+    assert at2 == pytest.approx(g2, rel=1e-9)
 
 
 @settings(max_examples=25, deadline=None)

@@ -189,7 +189,7 @@ def _zoom_peak(A, B, C, D, a, b, xtol=1e-10):
     return best
 
 
-def _hinf_continuous(sys_c, A, B, C, D, rtol, scaled=False):
+def _hinf_continuous(sys_c, A, B, C, D, rtol, scaled=False, cross_check=True):
     n = A.shape[0]
     d = _d_norm(D)
     if n == 0:
@@ -213,10 +213,12 @@ def _hinf_continuous(sys_c, A, B, C, D, rtol, scaled=False):
         nb, nc = float(np.linalg.norm(B)), float(np.linalg.norm(C))   # shared by B and C as evenly as their norms allow
         beta = math.sqrt(nb / nc) * math.sqrt(g_lb) if nb > 0 and nc > 0 else 1.0
         Bs, Cs, Ds = B / beta, C / (g_lb / beta), D / g_lb
-        g, w = _hinf_continuous(ct.ss(A, Bs, Cs, Ds), A, Bs, Cs, Ds, rtol, scaled=True)
+        g, w = _hinf_continuous(ct.ss(A, Bs, Cs, Ds), A, Bs, Cs, Ds, rtol, scaled=True, cross_check=cross_check)
         return g * g_lb, w
     with np.errstate(over="ignore", invalid="ignore"):
         found = _hamiltonian(A, B, C, D, rtol, g_lb, w_pk)
+    if not cross_check and found is not None:
+        return found
     v, f = _cross_checks(sys_c, A, B, C, D)
     if found is None:                             # no Hamiltonian in floating point: the largest gain seen
         return (v, f) if v > g_lb else (g_lb, w_pk)
@@ -228,7 +230,7 @@ def _hinf_continuous(sys_c, A, B, C, D, rtol, scaled=False):
     return g_lb, w_pk
 
 
-def hinf_norm(sys, rtol=1e-9):
+def hinf_norm(sys, rtol=1e-9, cross_check=True):
     """``gamma, omega = hinf_norm(sys, rtol=1e-9)``: H-infinity norm and a frequency where it is attained.
 
     Parameters
@@ -237,6 +239,12 @@ def hinf_norm(sys, rtol=1e-9):
         Any number of inputs and outputs; continuous or discrete time.
     rtol : float
         Relative accuracy: the norm lies in [gamma, (1 + 2 rtol) gamma].
+    cross_check : bool
+        False skips step 4 of the module docstring (AB13DD and the pole-placed grid) when the
+        Hamiltonian iteration has converged: about a third of the time of a call, at the risk that
+        a sharp peak the Hamiltonian's axis test missed goes unseen.  Only for a caller that uses
+        the result to place frequency points (a design's grid refinement) and decides with the
+        default; never for a verdict.
 
     Returns
     -------
@@ -256,12 +264,12 @@ def hinf_norm(sys, rtol=1e-9):
     if not (isinstance(rtol, (int, float)) and 0 < rtol < 1):
         raise InputError(f"rtol: expected a number in (0, 1) but found {rtol!r}")
     if sys.isctime():
-        return _hinf_continuous(sys, A, B, C, D, rtol)
+        return _hinf_continuous(sys, A, B, C, D, rtol, cross_check=bool(cross_check))
     if not is_stable(A, sys.dt):
         return math.inf, 0.0
     dt = 1.0 if sys.dt is True else float(sys.dt)
     mats = bilinear_to_continuous(A, B, C, D) if A.shape[0] else (A, B, C, D)
-    g, nu = _hinf_continuous(ct.ss(*mats), *mats, rtol)
+    g, nu = _hinf_continuous(ct.ss(*mats), *mats, rtol, cross_check=bool(cross_check))
     return g, (math.pi if math.isinf(nu) else 2.0 * math.atan(nu)) / dt
 
 

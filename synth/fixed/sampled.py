@@ -412,19 +412,21 @@ class SampledContext:
             hit = self._stack_cache[key] = tuple(np.array([getattr(p, k) for p in plants]) for k in "ABC")
         return hit
 
-    def hinf(self, sys):
+    def hinf(self, sys, cross_check=True):
         """:func:`derive.lti.hinf_norm` of ``sys``, kept per system (its time base and the bytes of its
         matrices): the design and its certificate close the same loop more than once (a refinement
         at the end of one descent and at the start of the next, a front's point starting from its
         neighbour's controller, the certificate of the controller the last refinement was made at;
-        ``control.sample_system`` and the optimiser's Tustin give the same discrete matrices)."""
+        ``control.sample_system`` and the optimiser's Tustin give the same discrete matrices).
+        ``cross_check=False`` (the refinement, which only places grid points at the peaks): see
+        :func:`derive.lti.hinf_norm`; kept apart from the cross-checked values."""
         mats = tuple(np.asarray(M, float) for M in (sys.A, sys.B, sys.C, sys.D))
-        key = (sys.dt,) + tuple(M.shape for M in mats) + tuple(M.tobytes() for M in mats)
+        key = (sys.dt, bool(cross_check)) + tuple(M.shape for M in mats) + tuple(M.tobytes() for M in mats)
         hit = self._hinf_cache.get(key)
         if hit is None:
             if len(self._hinf_cache) > 4096:
                 self._hinf_cache.clear()
-            hit = self._hinf_cache[key] = hinf_norm(sys)
+            hit = self._hinf_cache[key] = hinf_norm(sys, cross_check=cross_check)
         return hit
 
     def dense_responses(self, plants):
@@ -909,7 +911,7 @@ CERTIFY_AGREEMENT = 2e-3
 def _refine(ctx, theta, w):
     """Grid w plus the peak frequencies of |S| (every design plant) and |KS| (nominal).
 
-    Peaks from :func:`derive.lti.hinf_norm` and from the dense unit-circle
+    Peaks from :func:`derive.lti.hinf_norm` (without its cross-checks) and from the dense unit-circle
     grid, with neighbours (:data:`PEAK_NEIGHBOURS`).
     """
     K = controller_ss(theta, ctx.struct, ctx.w0)
@@ -923,9 +925,11 @@ def _refine(ctx, theta, w):
     Kd = ct.ss(*Km, dt=ctx.spec.ts)
     for i, p in enumerate(ctx.design):
         M = closed_loop_system(_plant_ss(p, ctx.spec.ts), Kd)
-        fs.append(ctx.hinf(M[1, 0])[1])            # S (0.0 when unstable: nothing to add)
+        # the peaks of S (0.0 when unstable: nothing to add) and of the nominal KS: only grid points,
+        # the certificate decides on the cross-checked norms
+        fs.append(ctx.hinf(M[1, 0], cross_check=False)[1])
         if i == 0:
-            fs.append(ctx.hinf(M[2, 0])[1])        # KS
+            fs.append(ctx.hinf(M[2, 0], cross_check=False)[1])
     new = [w]
     for f in fs:
         if math.isfinite(f) and f > 0:
