@@ -9,7 +9,8 @@ expressions (:mod:`synth.fixed.box_proof`) and the compiled simulators
 (the source of the modules that derive it and the versions of the libraries that do), so an
 entry of other equations or of another library version is never read; each is written
 atomically (a temporary file, then a rename), and a cache that cannot be written only costs
-time.
+time.  Entries are trusted as the package's own code is (shared libraries are loaded, pickles
+unpickled): the directory must not be writable by other users.
 """
 
 from __future__ import annotations
