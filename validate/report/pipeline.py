@@ -43,7 +43,6 @@ import time
 from dataclasses import dataclass
 from dataclasses import replace as _replace
 
-from derive.casadi_model import disturbed_dynamics_function
 from derive.controllers import paper_controller
 from derive.errors import FlywheelBikeError
 from derive.io import Heartbeat, progress as _stderr
@@ -340,10 +339,11 @@ def _run_stages(parameter_set, fixed_orders, workers, scheduler, engine, timings
     if req.choose:
         parameter_set, rates = _choose_rate(parameter_set, workers, scheduler, stage)
     stage("derive")
-    # The nonlinear model's CasADi function (derived once, or loaded from the cache) and the
-    # linearisation's numeric functions: the worker processes forked now inherit them instead of
-    # each deriving them again.
-    disturbed_dynamics_function()
+    # The linearisation's numeric functions, which every job needs: the worker processes forked now
+    # inherit them.  The nonlinear model's CasADi function is left to the jobs that simulate: each
+    # process loads it from the cache directory (derive.cache), and on a fresh machine the first
+    # such job derives it (some 2 s) while the other worker runs the front, instead of every
+    # process waiting for this one to derive it.
     linear_plant(parameter_set.nominal, "nominal")
     weights = default_weights(parameter_set)
     with executor(workers, scheduler) as pool:
