@@ -7,10 +7,9 @@ symbolically in the parameters.  The flywheel angle δ is cyclic (it does not
 appear in the equations), so its column is checked to be zero and dropped,
 leaving the paper's states x = [α, α̇, δ̇].
 
-The symbolic work is done once (:func:`linearization` is cached, in the process and in the
-cache directory); numeric
-plants for any parameter set come from lambdified matrices in microseconds
-(:func:`linear_plant`).
+The symbolic work is done once (:func:`linearization` is cached, in the process and in
+the cache directory); numeric plants for any parameter set come from lambdified
+matrices in microseconds (:func:`linear_plant`).
 
 Differences from the printed eq. (13), decided by the derivation
 (:data:`PRINTED_B_ERRATA`): the printed B has the opposite sign in both
@@ -35,8 +34,8 @@ import control as ct
 import numpy as np
 import sympy as sp
 
-from .cache import cached_derivation
 from . import mechanics
+from .cache import cached_derivation
 from .errors import SystemTypeError
 from .mechanics import VehicleLagrangian, symbols
 from .params import VehicleParameters

@@ -241,8 +241,9 @@ def hinf_norm(sys, rtol=1e-9, cross_check=True):
         Relative accuracy: the norm lies in [gamma, (1 + 2 rtol) gamma].
     cross_check : bool
         False skips step 4 of the module docstring (AB13DD and the pole-placed grid) when the
-        Hamiltonian iteration has converged: about a third of the time of a call, at the risk that
-        a sharp peak the Hamiltonian's axis test missed goes unseen.  Only for a caller that uses
+        Hamiltonian iteration has converged: some 60 % of the time of a call (1.3 ms instead of
+        3.2 ms for the S of a sampled order-2 loop), at the risk that a sharp peak the Hamiltonian's
+        axis test missed goes unseen.  Only for a caller that uses
         the result to place frequency points (a design's grid refinement) and decides with the
         default; never for a verdict.
 
