@@ -43,7 +43,8 @@ from derive.linearize import linear_plant, matrices
 from derive.loadbox import LoadBox, box_parameters, load_box_of
 from derive.params import VehicleParameters, load_parameters
 
-from derive.lti import as_siso, classify_poles, closed_loop_matrix, closed_loop_system, stability_tolerance
+from derive.lti import (abscissa_off_axis, as_siso, classify_poles, closed_loop_matrix, closed_loop_system,
+                        stability_tolerance)
 
 __all__ = ["LoadBox", "BoxResult", "box_parameters", "box_max_real_pole", "robust_stability_box"]
 
@@ -76,14 +77,8 @@ class _ClosedLoopSpectrum:
         return float(np.max(np.linalg.eigvals(self.matrix(params)).real))
 
     def abscissa_off_axis(self, params):
-        """The second entry of ``self(params)`` alone: the largest real part of the poles off the axis
-        (beyond :func:`derive.lti.stability_tolerance`), from the same eigenvalues and tolerance
-        without the rest of the classification (the order of the poles and the semisimplicity of
-        those on the axis)."""
-        M = self.matrix(params)
-        re = np.linalg.eigvals(M).real
-        off = re[~(np.abs(re) <= stability_tolerance(M))]
-        return float(np.max(off)) if off.size else -math.inf
+        """The second entry of ``self(params)`` alone (:func:`derive.lti.abscissa_off_axis`)."""
+        return abscissa_off_axis(self.matrix(params))
 
 
 def _max_real(controller, params):

@@ -182,6 +182,16 @@ NO_SENSOR_ERRORS = SensorModel()
 ALPHA_BAND_DEG = 0.1
 #: A trajectory is frozen once |alpha| exceeds this (rad): the body lies on the ground.
 FALL_ANGLE = math.pi
+
+
+def _fallen(states):
+    """The fall rule: where a trajectory has fallen, a non-finite state or |alpha| > :data:`FALL_ANGLE`
+    (the body on the ground); ``states`` holds the state components on its first axis, alpha first."""
+    states = np.asarray(states)
+    with np.errstate(invalid="ignore"):
+        return ~np.all(np.isfinite(states), axis=0) | (np.abs(states[0]) > FALL_ANGLE)
+
+
 #: With ``stop_fallen``, the batch integrator looks for fallen trajectories this often (s of
 #: simulated time): a trajectory that falls is integrated at most this long after its fall.
 FALL_CHECK_INTERVAL = 1.0
@@ -366,8 +376,7 @@ class SimulationResult:
         arrays = [alpha, np.array(self.alpha_dot), np.array(self.delta_dot)]
         U = np.array(self.U)
         for b in range(alpha.shape[0]):
-            with np.errstate(invalid="ignore"):
-                over = np.flatnonzero(~np.isfinite(alpha[b]) | (np.abs(alpha[b]) > FALL_ANGLE))
+            over = np.flatnonzero(_fallen(alpha[None, b]))
             if over.size:
                 k = int(over[0])
                 for a in arrays:
@@ -631,7 +640,8 @@ class ClosedLoopSimulator:
                     x = F(x, u, p)
                 x = np.asarray(x).reshape(-1)
                 X[k + 1] = x
-                if not np.all(np.isfinite(x)) or abs(x[0]) > FALL_ANGLE:  # fallen over: stop integrating
+                # fallen over (:func:`_fallen`, here on one state at a time): stop integrating
+                if not np.all(np.isfinite(x)) or abs(x[0]) > FALL_ANGLE:
                     X[k + 2:] = X[k + 1]
                     U[k + 1:] = u
                     break
@@ -823,9 +833,7 @@ class ClosedLoopSimulator:
             Zfull[:, live, j0 + 1:j0 + piece + 1] = np.asarray(out[0]).reshape(nz, live.size, piece)
             Uo[live, j0:j0 + piece] = np.asarray(out[1]).reshape(live.size, piece)
             sat[live, j0:j0 + piece] = np.asarray(out[2]).reshape(live.size, piece)
-            block = Zfull[:, live, j0 + 1:j0 + piece + 1]
-            with np.errstate(invalid="ignore"):
-                down = ~np.all(np.isfinite(block), axis=0) | (np.abs(block[0]) > FALL_ANGLE)
+            down = _fallen(Zfull[:, live, j0 + 1:j0 + piece + 1])
             keep = np.ones(live.size, bool)
             for i in np.flatnonzero(np.any(down, axis=1)):
                 b, k = live[i], j0 + 1 + int(np.flatnonzero(down[i])[0])

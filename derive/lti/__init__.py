@@ -27,12 +27,12 @@ from derive.lti.margins import (LoopMargins, disk_gain_margin, disk_margin, disk
                                 disk_phase_margin_deg, loop_margins)
 from derive.lti.zpk import ss_zpk
 from derive.lti.tustin import tustin_constant, tustin_preimage, tustin_roots
-from derive.lti.stability import Stability, classify_poles, is_stable, stability_tolerance
+from derive.lti.stability import Stability, abscissa_off_axis, classify_poles, is_stable, stability_tolerance
 from derive.lti.sampling import split_delay, zoh_delayed
 
 __all__ = ["as_siso", "closed_loop_matrix", "closed_loop_poles", "closed_loop_system", "sort_poles",
            "evalfr", "freqresp", "frequency_points", "response_gain", "sigma_max",
            "bilinear_to_continuous", "hinf_norm", "LoopMargins", "disk_gain_margin", "disk_margin",
            "disk_margin_closed_loop", "disk_phase_margin_deg", "loop_margins", "ss_zpk", "tustin_constant",
-           "tustin_roots", "tustin_preimage", "Stability", "classify_poles", "is_stable", "stability_tolerance", "split_delay",
-           "zoh_delayed"]
+           "tustin_roots", "tustin_preimage", "Stability", "classify_poles", "is_stable", "stability_tolerance",
+           "abscissa_off_axis", "split_delay", "zoh_delayed"]

@@ -32,7 +32,7 @@ from derive.lti.interconnect import sort_poles
 
 _gebal = sla.get_lapack_funcs("gebal", dtype=np.float64)
 
-__all__ = ["Stability", "stability_tolerance", "classify_poles", "is_stable"]
+__all__ = ["Stability", "stability_tolerance", "classify_poles", "is_stable", "abscissa_off_axis"]
 
 
 def stability_tolerance(A):
@@ -146,13 +146,29 @@ def classify_poles(A, dt=0, poles=None):
     else:
         top = float(np.max(ev.real)) if ev.size else -math.inf
         on = np.abs(ev.real) <= tol
-        off = ev.real[~on]
-        top_off = float(np.max(off)) if off.size else -math.inf
+        top_off = _top_off_axis(ev.real, on)
         stable = bool(top < -tol)
         inside_off = top_off < 0
     n_on = int(np.count_nonzero(on))
     marginal = bool(not stable and n_on and inside_off and _semisimple(A, ev[on], tol, discrete))
     return Stability(tuple(complex(p) for p in ev), tol, top, stable, n_on, top_off, marginal)
+
+
+def _top_off_axis(re, on):
+    off = re[~on]
+    return float(np.max(off)) if off.size else -math.inf
+
+
+def abscissa_off_axis(A):
+    """``a = abscissa_off_axis(A)``: :attr:`Stability.abscissa_off_boundary` of :func:`classify_poles`
+    (continuous time) alone: the largest real part of the eigenvalues beyond the tolerance of the
+    imaginary axis, -inf if none; the same eigenvalues and tolerance, without the rest of the
+    classification (the order of the poles, the semisimplicity of those on the axis).  For a search
+    that evaluates it thousands of times (the load-box search).
+    """
+    A = np.asarray(A, float)
+    re = np.linalg.eigvals(A).real
+    return _top_off_axis(re, np.abs(re) <= stability_tolerance(A))
 
 
 def is_stable(A, dt=0):
