@@ -13,6 +13,7 @@ fills the disk while it "computes".  The full ``run`` is exercised by the tests 
 import errno
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -633,12 +634,34 @@ def _workers_of(pid):
     return found
 
 
-@pytest.mark.slow
-def test_run_survives_a_worker_killed_with_sigkill(tmp_path):
-    params = _one_vehicle(tmp_path / "one.toml")
-    undisturbed = _run_process(params, tmp_path / "plain", tmp_path / "plain.err")
-    assert undisturbed.wait(timeout=900) == 0, (tmp_path / "plain.err").read_text()[-3000:]
+@pytest.fixture(scope="module")
+def plain_run(tmp_path_factory):
+    """``(out, stderr)``: one undisturbed ``run`` of the one-case vehicle in a subprocess, with a progress
+    line every 0.5 s instead of every 10 s (so that the validation step is seen however fast it is).
+    The killed run below is compared with it."""
+    tmp = tmp_path_factory.mktemp("plain_run")
+    params = _one_vehicle(tmp / "one.toml")
+    argv = ["run", "--params", str(params), "--out", str(tmp / "rep")]
+    code = ("import sys, derive.io as io; io.Heartbeat.__init__.__defaults__ = ('', 0.5); "
+            f"from validate.cli import main; sys.exit(main({argv!r}))")
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, res.stderr[-3000:]
+    return tmp / "rep", res.stderr
 
+
+@pytest.mark.slow
+def test_run_progress_and_explicit_names(plain_run):
+    out, err = plain_run
+    assert re.search(r"\[progress\] validation of \d+ controllers on 1 load cases: \d+ s elapsed, \d+/\d+ "
+                     r"controller-case checks done", err)
+    report = (out / "report.md").read_text()
+    assert not re.search(r"sys\[\d+\]", report)                # python-control's per-process counter
+    assert (out / OWNER_MARKER).is_file()
+
+
+@pytest.mark.slow
+def test_run_survives_a_worker_killed_with_sigkill(tmp_path, plain_run):
+    params = _one_vehicle(tmp_path / "one.toml")
     proc = _run_process(params, tmp_path / "killed", tmp_path / "killed.err")
     killed = None
     deadline = time.monotonic() + 600
@@ -656,5 +679,4 @@ def test_run_survives_a_worker_killed_with_sigkill(tmp_path):
     err = (tmp_path / "killed.err").read_text()
     assert f"worker process {killed} killed by signal 9 (SIGKILL)" in err and "Traceback" not in err
     assert "retrying the job once on a fresh worker" in err
-    assert ((tmp_path / "killed" / "results.json").read_bytes()
-            == (tmp_path / "plain" / "results.json").read_bytes())
+    assert (tmp_path / "killed" / "results.json").read_bytes() == (plain_run[0] / "results.json").read_bytes()

@@ -355,22 +355,6 @@ def test_signals_stop_every_process(tmp_path, sig, wait_for):
     assert not (tmp_path / "rep").exists()
 
 
-@pytest.mark.slow
-def test_run_progress_and_explicit_names(tmp_path):
-    params = _toml(tmp_path / "small.toml")
-    # a progress line every 0.5 s instead of 10 s, so that the validation step is seen however fast it is
-    argv = ["run", "--params", str(params), "--out", str(tmp_path / "rep")]
-    code = ("import sys, derive.io as io; io.Heartbeat.__init__.__defaults__ = ('', 0.5); "
-            f"from validate.cli import main; sys.exit(main({argv!r}))")
-    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=900)
-    assert res.returncode == 0, res.stderr[-2000:]
-    assert re.search(r"\[progress\] validation of \d+ controllers on 1 load cases: \d+ s elapsed, \d+/\d+ "
-                     r"controller-case checks done", res.stderr)
-    report = (tmp_path / "rep" / "report.md").read_text()
-    assert not re.search(r"sys\[\d+\]", report)                # python-control's per-process counter
-    assert (tmp_path / "rep" / OWNER_MARKER).is_file()
-
-
 def test_deep_toml(capsys, tmp_path):
     f = _toml(tmp_path / "p.toml")
     f.write_text("x = " + "[" * 100000 + "]" * 100000 + "\n" + f.read_text())
