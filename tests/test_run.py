@@ -1,7 +1,8 @@
 """``flywheel-bike run``: the whole pipeline, its report, the claims ledger, atomic output.
 
-The pipeline runs once per test session (``pipeline_report`` in conftest.py, about two
-minutes); the CLI tests reuse its result.
+The pipeline runs once per test session (``pipeline_report`` in conftest.py, about a
+minute); the CLI tests reuse its result, and so do the sampled design's tests
+(test_synth_sampled.py, in the same worker process).
 """
 
 import json
@@ -19,8 +20,9 @@ from validate.report.claims import CONFIRMED, PARTLY, REFUTED
 from validate.cli import main
 from validate.report.writer import results_dict, write_run_outputs
 
+from conftest import PAPER_PIPELINE
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group(PAPER_PIPELINE)]
 
 
 @pytest.fixture()

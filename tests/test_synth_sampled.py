@@ -8,6 +8,12 @@ Everything a design claims is re-computed here with python-control only
 dense unit-circle grid by ``control.frequency_response`` -- on every load case
 and on a 21 x 21 grid of the load box that differs from the 15 x 15 grid the
 certificate uses.
+
+The front of the paper's requirements (Ts = 10 ms, one sample of delay, ||KS||inf <= 3000
+V/rad, order 2) and its point's recoverable tilts are those of the paper's pipeline run
+(``pipeline_report``, computed once in this file's worker process: the file is in its group),
+checked to be that front: the same spec, order and budget, and its point the design that
+``sampled_design`` finds here from seeds.
 """
 
 from __future__ import annotations
@@ -27,6 +33,7 @@ from derive.params import parameters_from_dict
 from derive.requirements import DEFAULTS, requirements_from_dict
 from derive.loadbox import load_box_of
 from mismatch import claim, known_mismatch
+from conftest import PAPER_PIPELINE
 from sampled_reference import (GAMMA, U, eigenvalues_with_bounds, response_condition, sampled_loop_matrix,
                                spectral_radius_with_bound)
 from validate.deploy.sampled_recovery import delay_recovery_bound
@@ -34,6 +41,8 @@ from synth.fixed.sampled import (SampledContext, certify_sampled, discrete_contr
                                  lower_bounds, sampled_design, sampled_spec)
 
 warnings.filterwarnings("ignore", category=FutureWarning)
+
+pytestmark = pytest.mark.xdist_group(PAPER_PIPELINE)
 
 TS = 0.01   # s, the paper's Arduino loop (section 4.3)
 #: fixed:2, the continuous order-2 search result quoted by the design notes:
@@ -202,9 +211,12 @@ def test_a_converged_grid_design_meets_its_budget_at_dc(ps, design_d1):
 # --------------------------------------------------------------------------- the front
 
 @pytest.fixture(scope="session")
-def front_d1(ps, ctx_d1):
-    from synth.fixed.pareto import pareto_front
-    return pareto_front(ps, order=2, spec=ctx_d1.spec, ks_max=3000.0)
+def front_d1(pipeline_report, ctx_d1):
+    """pareto_front(ps, order=2, spec=ctx_d1.spec, ks_max=3000): the paper pipeline's front, which is that call."""
+    front = pipeline_report.front.front
+    assert front.spec == ctx_d1.spec and front.order == 2 and front.structure == "tf"
+    assert pipeline_report.front.requirements.ks_max == 3000.0 and 3000.0 in [p.budget for p in front.points]
+    return front
 
 
 @pytest.mark.slow
@@ -505,9 +517,15 @@ def test_tustin_preimage_is_exact(design_d1):
 
 
 @pytest.fixture(scope="session")
-def recovery_d1(ps, design_d1):
-    from validate.deploy.sampled_recovery import sampled_recovery_cases
-    return sampled_recovery_cases(design_d1.discrete, 1, ps)
+def recovery_d1(ps, design_d1, front_d1, pipeline_report):
+    """sampled_recovery_cases(design_d1.discrete, 1, ps): the paper pipeline's recovery of its front point,
+    which is design_d1 (the point at the requirements' budget, designed from seeds, bit for bit)."""
+    from validate.report.front import recommend_from_front
+    point = recommend_from_front(front_d1, pipeline_report.front.requirements).point
+    assert point.budget == 3000.0 and not point.carried
+    assert np.array_equal(point.design.theta, design_d1.theta)
+    assert [r.case for r in pipeline_report.front_recovery] == [c.name for c in ps.cases]
+    return pipeline_report.front_recovery
 
 
 @pytest.mark.slow
