@@ -13,7 +13,6 @@ fills the disk while it "computes".  The full ``run`` is exercised by the tests 
 import errno
 import json
 import os
-import re
 import shutil
 import signal
 import subprocess
@@ -30,20 +29,15 @@ from derive.io import (OWNER_MARKER, atomic_replace_dir, atomic_write_text, chec
 from validate.parallel import WorkerDiedError, death_cause, describe_job, executor
 from validate.report.space import REPORT_BYTES, REPORT_SPACE_NEEDED, check_report_space
 
+from conftest import ONE_CASE_RUN
+
 ROOT = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent
 
-NOMINAL = {"I_b": 0.1105, "h_b": 0.105, "I_f": 0.03289, "h_f": 0.205, "m_b": 10.024, "m_f": 3.976,
-           "T_e": 0.045, "T_m": 0.045, "R": 0.52, "k": 1.0, "g": 9.81, "U_max": 15.0}  # paper Table 1
-
+# the killed run is compared with the one-case vehicle's undisturbed run, which test_hostile.py reads too
+pytestmark = pytest.mark.xdist_group(ONE_CASE_RUN)
 
 # ----------------------------------------------------------------------------- helpers
-
-def _one_vehicle(path):
-    """The paper's nominal vehicle alone (one load case, no preset): the quickest full run."""
-    path.write_text("[parameters]\n" + "".join(f"{k} = {v!r}\n" for k, v in NOMINAL.items()))
-    return path
-
 
 def _tree(path):
     """{relative path: bytes} of every file under ``path`` (its state, to compare before and after)."""
@@ -634,35 +628,10 @@ def _workers_of(pid):
     return found
 
 
-@pytest.fixture(scope="module")
-def plain_run(tmp_path_factory):
-    """``(out, stderr)``: one undisturbed ``run`` of the one-case vehicle in a subprocess, with a progress
-    line every 0.5 s instead of every 10 s (so that the validation step is seen however fast it is).
-    The killed run below is compared with it."""
-    tmp = tmp_path_factory.mktemp("plain_run")
-    params = _one_vehicle(tmp / "one.toml")
-    argv = ["run", "--params", str(params), "--out", str(tmp / "rep")]
-    code = ("import sys, derive.io as io; io.Heartbeat.__init__.__defaults__ = ('', 0.5); "
-            f"from validate.cli import main; sys.exit(main({argv!r}))")
-    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=900)
-    assert res.returncode == 0, res.stderr[-3000:]
-    return tmp / "rep", res.stderr
-
-
 @pytest.mark.slow
-def test_run_progress_and_explicit_names(plain_run):
-    out, err = plain_run
-    assert re.search(r"\[progress\] validation of \d+ controllers on 1 load cases: \d+ s elapsed, \d+/\d+ "
-                     r"controller-case checks done", err)
-    report = (out / "report.md").read_text()
-    assert not re.search(r"sys\[\d+\]", report)                # python-control's per-process counter
-    assert (out / OWNER_MARKER).is_file()
-
-
-@pytest.mark.slow
-def test_run_survives_a_worker_killed_with_sigkill(tmp_path, plain_run):
-    params = _one_vehicle(tmp_path / "one.toml")
-    proc = _run_process(params, tmp_path / "killed", tmp_path / "killed.err")
+def test_run_survives_a_worker_killed_with_sigkill(tmp_path, one_case_run):
+    # the same run as the undisturbed one, with one worker killed during the fixed-structure search
+    proc = _run_process(one_case_run.params, tmp_path / "killed", tmp_path / "killed.err")
     killed = None
     deadline = time.monotonic() + 600
     while killed is None and time.monotonic() < deadline:
@@ -679,4 +648,4 @@ def test_run_survives_a_worker_killed_with_sigkill(tmp_path, plain_run):
     err = (tmp_path / "killed.err").read_text()
     assert f"worker process {killed} killed by signal 9 (SIGKILL)" in err and "Traceback" not in err
     assert "retrying the job once on a fresh worker" in err
-    assert (tmp_path / "killed" / "results.json").read_bytes() == (plain_run[0] / "results.json").read_bytes()
+    assert (tmp_path / "killed" / "results.json").read_bytes() == (one_case_run.out / "results.json").read_bytes()

@@ -23,10 +23,14 @@ from derive.io import OWNER_MARKER, Heartbeat, atomic_replace_dir, atomic_write_
 from derive.params import load_parameters, parameters_from_dict
 from validate.cli import main
 
+from conftest import ONE_CASE_RUN
+from one_case_run import NOMINAL    # paper Table 1
+
 ROOT = Path(__file__).resolve().parents[1]
 
-NOMINAL = {"I_b": 0.1105, "h_b": 0.105, "I_f": 0.03289, "h_f": 0.205, "m_b": 10.024, "m_f": 3.976,
-           "T_e": 0.045, "T_m": 0.045, "R": 0.52, "k": 1.0, "g": 9.81, "U_max": 15.0}  # paper Table 1
+# the signals during the write phase and the progress lines are those of the one-case vehicle's run,
+# which test_faults.py reads too
+pytestmark = pytest.mark.xdist_group(ONE_CASE_RUN)
 
 
 def _toml(path, load_cases=0, **changes):
@@ -312,12 +316,15 @@ def _interactive_signals():
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-def _start_run(tmp_path, wait_for):
-    params = _toml(tmp_path / "small.toml")
+def _start_run(tmp_path, wait_for, kept=None):
+    """The one-case vehicle's run in a subprocess, once ``wait_for`` is on its stderr and it has a child;
+    with ``kept`` (a pickled pipeline result) a run whose pipeline has computed already."""
+    import one_case_run as one
+    params = one.write_vehicle(tmp_path / "small.toml")
+    argv = ["run", "--params", str(params), "--out", str(tmp_path / "rep")]
     err = open(tmp_path / "stderr.txt", "w")
-    proc = subprocess.Popen([sys.executable, "-m", "validate.cli", "run", "--params", str(params),
-                             "--out", str(tmp_path / "rep")], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err,
-                            preexec_fn=_interactive_signals)
+    command = [sys.executable, "-m", "validate.cli"] + argv if kept is None else one.command("written", argv, str(kept))
+    proc = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err, preexec_fn=_interactive_signals)
     deadline = time.monotonic() + 400
     while time.monotonic() < deadline:
         text = (tmp_path / "stderr.txt").read_text()
@@ -335,8 +342,11 @@ def _start_run(tmp_path, wait_for):
                                            (signal.SIGTERM, "fixed-structure search"),
                                            (signal.SIGKILL, "fixed-structure search"),
                                            (signal.SIGTERM, "writing report")])
-def test_signals_stop_every_process(tmp_path, sig, wait_for):
-    proc, workers = _start_run(tmp_path, wait_for)
+def test_signals_stop_every_process(tmp_path, sig, wait_for, request):
+    # the write phase: a run whose pipeline result is the one-case run's (computed once per session),
+    # so that the claims, the figures' worker processes and the atomic write are the real ones
+    kept = request.getfixturevalue("one_case_run").kept if wait_for == "writing report" else None
+    proc, workers = _start_run(tmp_path, wait_for, kept)
     # the search lasts long enough for its workers to start; the write phase of a one-case run takes
     # about a second, so the signal goes out as soon as it begins
     time.sleep(1.0 if wait_for == "fixed-structure search" else 0.2)
@@ -353,6 +363,17 @@ def test_signals_stop_every_process(tmp_path, sig, wait_for):
         assert not [p.name for p in tmp_path.iterdir() if ".build-" in p.name or ".old-" in p.name]
         assert "Traceback" not in (tmp_path / "stderr.txt").read_text()
     assert not (tmp_path / "rep").exists()
+
+
+@pytest.mark.slow
+def test_run_progress_and_explicit_names(one_case_run):
+    # the run's progress lines come every 0.5 s there instead of every 10 s, so that the validation
+    # step is seen however fast it is
+    assert re.search(r"\[progress\] validation of \d+ controllers on 1 load cases: \d+ s elapsed, \d+/\d+ "
+                     r"controller-case checks done", one_case_run.stderr)
+    report = (one_case_run.out / "report.md").read_text()
+    assert not re.search(r"sys\[\d+\]", report)                # python-control's per-process counter
+    assert (one_case_run.out / OWNER_MARKER).is_file()
 
 
 def test_deep_toml(capsys, tmp_path):
