@@ -26,6 +26,13 @@ def limit(nominal):
     return physical_limit(nominal)
 
 
+@pytest.fixture(scope="module")
+def delayed(nominal):
+    """The nominal vehicle's physical limit with one sample of 10 ms delay."""
+    from validate.recoverable import delayed_physical_limit
+    return delayed_physical_limit(nominal, 0.01, 1)
+
+
 def _integrate_open_loop(params, alpha0, U, horizon):
     """CVODES on derive's dynamics with the piecewise-constant input U (independent of the OCP's RK4)."""
     f = dynamics_function()
@@ -115,25 +122,25 @@ def test_sampled_recoverable_tilt(nominal, limit):
     assert z.linear_gate == "unstable" and z.tilt_deg == 0.0
 
 
-def test_case_limits_are_the_two_limits_of_each_case(nominal, limit):
+def test_case_limits_are_the_two_limits_of_each_case(nominal, limit, delayed):
     # one job for several cases: the same limits as one call each (the problems are only built once)
-    from validate.recoverable import case_limits, delayed_physical_limit
+    from validate.recoverable import case_limits
     light = nominal.replace(m_b=nominal.m_b + 1.0)
     rows = case_limits((("nominal", nominal), ("light", light)), 0.01, 1)
     assert [r[0] for r in rows] == ["nominal", "light"]
     assert rows[0][1] == limit and rows[1][1] == physical_limit(light)
-    assert rows[0][2] == delayed_physical_limit(nominal, 0.01, 1) and rows[0][2].lead == pytest.approx(0.01)
+    assert rows[0][2] == delayed and rows[0][2].lead == pytest.approx(0.01)
     assert rows[0][2].limit_deg < rows[0][1].limit_deg
     assert case_limits((("nominal", nominal),), 0.01, 0) == [("nominal", limit, None)]
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("shift", [-0.5, 0.5])
-def test_delayed_limit_from_a_poor_estimate_brackets_the_same_boundary(nominal, monkeypatch, shift):
+def test_delayed_limit_from_a_poor_estimate_brackets_the_same_boundary(nominal, delayed, monkeypatch, shift):
     # the delayed estimate's bracket [est - 2 tol, est + 2 tol] wholly below the limit (its upper end
     # is recovered: the bisection goes on above it, up to hi_deg) or above it (its lower end is not)
     from validate import recoverable as rec
-    good = rec.delayed_physical_limit(nominal, 0.01, 1)
+    good = delayed
     monkeypatch.setattr(rec, "_estimate_limit", lambda *a, **k: good.limit_deg + shift)
     lim = rec.delayed_physical_limit(nominal, 0.01, 1)
     assert 0 < lim.infeasible_deg - lim.limit_deg <= rec.TILT_TOLERANCE_DEG + 1e-12
