@@ -570,19 +570,21 @@ class _Problem:
         return val if val.is_finite() else None
 
     def F(self, cell, a, b):
-        """``(F, parts)``: an enclosure of 1 + G_d K_d over the piece and the widths its load mass, h_b and
-        arc contribute (mean-value form about the piece's centre), or (None, None).
+        """``(F, parts, F0)``: an enclosure of 1 + G_d K_d over the piece, the widths its load mass, h_b and
+        arc contribute (mean-value form about the piece's centre) or None, and 1 + G_d K_d at the
+        centre (:meth:`point_F`; :data:`_NOT_EVALUATED` when the piece's plant or controller was
+        not enclosed).
 
         F(x) lies in F(x0) + sum_j dF/dx_j(piece) (x_j - x0_j) (the mean-value theorem: the
         integral of the gradient along the segment stays in the convex ball of its values); the
         plain evaluation is an enclosure too, and the narrower of the two is kept."""
         plant = self.cell(cell)
         if not plant.ok:
-            return None, None
+            return None, None, _NOT_EVALUATED
         over, centre, dm, dh = plant.terms
         z, kz, dk, pz, dpz, iz, dt = self.arc(a, b)
         if not (kz.is_finite() and dk.is_finite()):
-            return None, None
+            return None, None, _NOT_EVALUATED
         F0 = self.point_F_terms(centre, 0.5 * (a + b))
         S = dS = g0 = g1 = 0
         for mu, w, dmu0, dw0, dmu1, dw1 in over:
@@ -598,13 +600,13 @@ class _Problem:
         terms = (kp * g0 * dm, kp * g1 * dh, iz * (dk * G + kz * (dpz * S + pz * dS)) * dt)
         plain = 1 + kz * G
         if F0 is None:
-            return (plain if plain.is_finite() else None), None
+            return (plain if plain.is_finite() else None), None, F0
         mv = F0 + terms[0] + terms[1] + terms[2]
         if not mv.is_finite():
-            return (plain if plain.is_finite() else None), None
+            return (plain if plain.is_finite() else None), None, F0
         parts = (float(terms[0].abs_upper()), float(terms[1].abs_upper()), float(terms[2].abs_upper()))
         best = mv if (not plain.is_finite() or _width(mv) <= _width(plain)) else plain
-        return best, parts
+        return best, parts, F0
 
     def point_radius(self, m, h):
         """Rigorous bounds of the spectral radius at one point: the loop's roots isolated from
@@ -618,6 +620,10 @@ class _Problem:
             if terms is None:
                 return None
             return point_spectral_radius(terms, self._K_hi, self.d)
+
+
+#: :meth:`_Problem.F`'s value at the piece's centre when it did not evaluate it.
+_NOT_EVALUATED = object()
 
 
 def _s_bound(F):
@@ -731,15 +737,17 @@ def certify_box(K, parameter_set, spec, box=None, rtol=DEFAULT_RTOL, max_pieces=
     count = [0]
 
     def push(cell, a, b):
-        F, parts = prob.F(cell, a, b)
+        F, parts, F0 = prob.F(cell, a, b)
         count[0] += 1
         ub = _s_bound(F)
-        heapq.heappush(heap, (-ub, count[0], cell, a, b, parts))
+        heapq.heappush(heap, (-ub, count[0], cell, a, b, parts, F0))
         return ub
 
-    def point_value(m, h, th):
+    def point_value(m, h, th, F=_NOT_EVALUATED):
+        """1 + G_d K_d at the point (``F`` when it was evaluated already); S_lower takes its 1/|F|."""
         nonlocal s_lower
-        F = prob.point_F(m, h, th)
+        if F is _NOT_EVALUATED:
+            F = prob.point_F(m, h, th)
         v = _s_point(F)
         if math.isfinite(v) and v > s_lower:
             s_lower = v
@@ -759,7 +767,7 @@ def certify_box(K, parameter_set, spec, box=None, rtol=DEFAULT_RTOL, max_pieces=
     last_note = time.perf_counter()
     checked = set()
     while True:
-        neg, _, cell, a, b, parts = heap[0]
+        neg, _, cell, a, b, parts, F0 = heap[0]
         ub = -neg
         if math.isfinite(ub) and ub <= s_lower * (1 + rtol):
             break
@@ -768,7 +776,7 @@ def certify_box(K, parameter_set, spec, box=None, rtol=DEFAULT_RTOL, max_pieces=
         heapq.heappop(heap)
         (m0, m1), (h0, h1) = cell
         mm, hm, tm = 0.5 * (m0 + m1), 0.5 * (h0 + h1), 0.5 * (a + b)
-        Fp = point_value(mm, hm, tm)
+        Fp = point_value(mm, hm, tm, F0)      # the piece's centre, evaluated when it was pushed
         small = max((m1 - m0) / span_m, (h1 - h0) / span_h) <= _CHECK_CELL
         if not math.isfinite(ub) and (Fp is None or Fp.contains(0) or small) and cell not in checked:
             # a root may cross the circle in this cell: an unstable point lies next to it
@@ -779,7 +787,7 @@ def certify_box(K, parameter_set, spec, box=None, rtol=DEFAULT_RTOL, max_pieces=
         cell_small = (m1 - m0) / span_m < _MIN_CELL and (h1 - h0) / span_h < _MIN_CELL
         arc_small = b - a < _MIN_ARC
         if cell_small and arc_small:
-            heapq.heappush(heap, (neg, 0, cell, a, b, parts))
+            heapq.heappush(heap, (neg, 0, cell, a, b, parts, F0))
             w = _witness_search(prob, cell)
             return done(False, w, math.inf, math.nan, (), count[0],
                         "a closed-loop root on the unit circle could not be excluded at the resolution limit")
@@ -807,7 +815,7 @@ def certify_box(K, parameter_set, spec, box=None, rtol=DEFAULT_RTOL, max_pieces=
         if progress is not None and time.perf_counter() - last_note > 10:
             last_note = time.perf_counter()
             say(f"box proof: {count[0]} pieces, ||S|| bound {-heap[0][0]:.4g}, found {s_lower:.4g}")
-    cover = [(c, (a, b)) for _, _, c, a, b, _ in heap]
+    cover = [(c, (a, b)) for _, _, c, a, b, _, _ in heap]
     top = -heap[0][0]
     if not math.isfinite(top):
         w = _witness_search(prob, heap[0][2])
