@@ -67,17 +67,14 @@ def _s_peak(K, m, h, w):
     Bd = np.vstack([g0, np.ones((1, 1))])
     Cd = np.hstack([np.asarray(G.C, float), np.zeros((1, 1))])
     Gd = ct.ss(Ad, Bd, Cd, np.zeros((1, 1)), dt=TS)
-    best, bound = 0.0, 0.0
-    for wi in w:
-        z = np.exp(1j * wi * TS)
-        g = complex(Gd(z).squeeze())
-        k = complex(K(z).squeeze())
-        s = abs(1.0 / (1.0 + g * k))
-        if s > best:
-            # relative error of G K (both responses) times |L S|: the error of |S|
-            cond = response_condition(Gd, z) + response_condition(K, z)
-            best, bound = s, GAMMA * U * cond * abs(g * k) * s
-    return best, bound
+    z = np.exp(1j * np.asarray(w, float) * TS)
+    g = np.asarray(Gd(z), complex).reshape(-1)
+    k = np.asarray(K(z), complex).reshape(-1)
+    s = np.abs(1.0 / (1.0 + g * k))
+    i = int(np.argmax(s))
+    # relative error of G K (both responses) times |L S|: the error of |S|
+    cond = response_condition(Gd, z[i]) + response_condition(K, z[i])
+    return float(s[i]), GAMMA * U * cond * abs(g[i] * k[i]) * s[i]
 
 
 def test_closed_form_plant_is_the_delayed_zoh_plant():
