@@ -113,8 +113,10 @@ def dynamics_function():
     return ca.Function("flywheel_bike_dynamics", [x, u, p], [fd(x, u, 0, p)], ["x", "u", "p"], ["xdot"])
 
 
+@functools.lru_cache(maxsize=None)
 def clamped_rhs():
-    """The clamped model's δ̈ as a sympy expression in (delta_dot, U) and the parameters.
+    """The clamped model's δ̈ as a sympy expression in (delta_dot, U) and the parameters (solved once
+    per process: every identification of a clamped log reads it).
 
     Lagrange's equation of δ (:attr:`derive.mechanics.EquationsOfMotion.lagrange_equations`,
     eq. (10)) with the body held upright (α ≡ 0, so α̇ = α̈ = 0), solved for δ̈.

@@ -124,6 +124,17 @@ def _transfer_coefficients(upside_down, with_numerator):
     return tuple(c for c in coeffs if c != 0)
 
 
+@functools.lru_cache(maxsize=None)
+def _clamped_coefficients(u_excited):
+    """d δ̈ / d δ̇ (and d δ̈ / d U when U is excited) of the clamped model."""
+    acc, args = clamped_rhs()
+    x3, u = args[:2]
+    out = [sp.factor(sp.diff(acc, x3))]
+    if u_excited:
+        out.append(sp.factor(sp.diff(acc, u)))
+    return tuple(out)
+
+
 def observable_coefficients(obs):
     """The functions of the parameters one experiment determines (:class:`Observation`), as sympy.
 
@@ -132,12 +143,7 @@ def observable_coefficients(obs):
     tuple of sympy.Expr
     """
     if obs.kind == "clamped":
-        acc, args = clamped_rhs()
-        x3, u = args[:2]
-        out = [sp.factor(sp.diff(acc, x3))]
-        if obs.u_excited:
-            out.append(sp.factor(sp.diff(acc, u)))
-        return tuple(out)
+        return _clamped_coefficients(bool(obs.u_excited))
     upside_down = obs.kind == "hanging"
     if "delta_dot" in obs.channels:
         coeffs, (S, u, dd) = _free_body_coefficients()
