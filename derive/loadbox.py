@@ -123,9 +123,13 @@ class LoadBox:
         return box_parameters(nominal, load_mass, h_b, validate=validate, inertia=self.inertia)
 
     def grid(self, n_mass, n_height):
-        """Points ``(load_mass, h_b)`` of an ``n_mass`` x ``n_height`` grid (mass-major order)."""
-        return [(float(m), float(h)) for m in np.linspace(*self.load_mass, n_mass)
-                for h in np.linspace(*self.h_b, n_height)]
+        """Points ``(load_mass, h_b)`` of an ``n_mass`` x ``n_height`` grid (mass-major order).
+
+        A side of zero width (a vehicle with one load case: the box is its point) has one value:
+        the grid repeats no point."""
+        def side(lo, hi, n):
+            return np.linspace(lo, hi, n) if hi > lo else np.array([lo])
+        return [(float(m), float(h)) for m in side(*self.load_mass, n_mass) for h in side(*self.h_b, n_height)]
 
     def contains(self, load_mass, h_b):
         """Whether the point ``(load_mass, h_b)`` lies in the box (up to rounding)."""

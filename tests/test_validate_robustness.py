@@ -66,6 +66,22 @@ def test_R15_marginal_on_the_whole_box(ps):
     assert res.worst_max_real_pole_off_axis < 0 and abs(res.worst_max_real_pole) < 1e-9
 
 
+def test_a_box_of_zero_width_is_its_point(ps):
+    # one load case: the box is one point; its grid repeats no point and the samples are that point's
+    from derive.linearize import linear_plant
+    from derive.lti import classify_poles, closed_loop_system
+    point = LoadBox(load_mass=(2.0, 2.0), h_b=(0.1, 0.1))
+    assert point.grid(15, 15) == [(2.0, 0.1)]
+    line = LoadBox(load_mass=(0.0, 10.0), h_b=(0.1, 0.1))
+    assert line.grid(5, 15) == [(m, 0.1) for m in np.linspace(0.0, 10.0, 5)]
+    K = load_controller("paper:ncfmr2").ss
+    res = robust_stability_box(K, ps.nominal, box=point, samples=64)
+    st = classify_poles(closed_loop_system(linear_plant(point.parameters(ps.nominal, 2.0, 0.1)).ss, K).A)
+    assert res.samples == 68 and (res.worst_load_mass, res.worst_h_b) == (2.0, 0.1)
+    assert abs(res.worst_max_real_pole - st.abscissa) <= st.tolerance   # the classification's error bound
+    assert res.stable_fraction == (1.0 if st.abscissa < -st.tolerance else 0.0)
+
+
 def test_bad_inputs(ps):
     K = load_controller("paper:ncfmr2").ss
     with pytest.raises(InputError, match="load_mass: expected a range"):

@@ -186,7 +186,9 @@ def robust_stability_box(controller, nominal=None, box=None, samples=512, seed=0
     corners = np.array([[lo[0], lo[1]], [lo[0], hi[1]], [hi[0], lo[1]], [hi[0], hi[1]]])
     pts = np.vstack([pts, corners])
     spectrum = _ClosedLoopSpectrum(controller)
-    vals = np.array([spectrum(box.parameters(nominal, *q, validate=False)) for q in pts])
+    # each distinct point once (a box of zero width, one load case, maps every sample to one point)
+    distinct, where = np.unique(pts, axis=0, return_inverse=True)
+    vals = np.array([spectrum(box.parameters(nominal, *q, validate=False)) for q in distinct])[where.reshape(-1)]
     mr, mr_off, n_on, tol = vals[:, 0], vals[:, 1], vals[:, 2], vals[:, 3]
     stable = mr < -tol
     marginal = vals[:, 4] > 0
