@@ -93,6 +93,46 @@ def test_closed_form_plant_is_the_delayed_zoh_plant():
                 assert abs(got - ref) <= 1e-8 * abs(ref), (tau, m, h, th, got, ref)
 
 
+@pytest.mark.parametrize("tau", [0.0, TAU, 0.004])
+def test_series_enclosure_of_the_plant_holds_on_pieces_and_is_narrower_at_high_frequency(tau):
+    # the plant over a piece (cell x arc) from its series in the coefficients of D (no roots, no
+    # cancelling terms) against the independent delayed ZOH plant at random points of the piece;
+    # at theta >= 0.5 (50 rad/s at Ts = 10 ms) it is narrower than the sum over the roots
+    prob = box_proof._Problem(PS, BOX, _design(), TS, tau)
+    rng = np.random.default_rng(7)
+    (m_lo, m_hi), (h_lo, h_hi) = BOX.bounds
+    dm, dh, da = (m_hi - m_lo) / 16, (h_hi - h_lo) / 64, math.pi / 64
+    checked = 0
+    for _ in range(24):
+        m0, h0 = rng.uniform(m_lo, m_hi - dm), rng.uniform(h_lo, h_hi - dh)
+        a = rng.uniform(0.3, math.pi - da)
+        cell, b = ((m0, m0 + dm), (h0, h0 + dh)), a + da
+        plant = prob.cell(cell)
+        assert plant.ok, cell
+        over, _, _, _, series = plant.terms
+        z, _, _, pz, _, _, _ = prob.arc(a, b)
+        S2 = box_proof._series_sum(series, prob.arc_series(a, b))
+        assert S2 is not None, (cell, a)
+        G2 = pz * S2
+        for _ in range(6):
+            m, h, th = rng.uniform(m0, m0 + dm), rng.uniform(h0, h0 + dh), rng.uniform(a, b)
+            A, B, _ = matrices(BOX.parameters(PS.nominal, m, h, validate=False))
+            Gd = ct.ss(*zoh_delayed(A, B, np.array([[1.0, 0.0, 0.0]]), TS, tau), np.zeros((1, 1)), dt=TS)
+            zp = np.exp(1j * th)
+            ref = complex(np.asarray(Gd(zp)).squeeze())
+            bound = GAMMA * U * response_condition(Gd, zp) * abs(ref)
+            mid = complex(float(G2.real.mid()), float(G2.imag.mid()))
+            assert abs(ref - mid) <= math.hypot(float(G2.real.rad()), float(G2.imag.rad())) + bound, \
+                (cell, th, ref, G2)
+            checked += 1
+        if a >= 0.5:
+            S = 0
+            for mu, w, *_ in over:
+                S = S + w / (z - mu)
+            assert box_proof._width(S2) < box_proof._width(S), (cell, a, S2, S)
+    assert checked == 24 * 6
+
+
 @pytest.mark.parametrize("k", [0.5, 1.0, 2.0])
 def test_point_spectral_radius_encloses_the_eigenvalues(k):
     # the isolated roots of the characteristic polynomial against the eigenvalues of the

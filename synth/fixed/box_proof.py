@@ -42,7 +42,11 @@ Branch and bound covers box x [0, pi] (real coefficients: the lower half circle 
 upper one) with pieces (cell, arc); on each piece the coefficients of D and N are enclosed by
 their mean-value form intersected with the plain interval evaluation, the roots lambda_i by
 Krawczyk's operator (K(X) inside X: a root of every member of the family in X; three disjoint
-such discs: all three roots), then F on the arc.  A piece whose F-ball holds 0, or whose
+such discs: all three roots), then F on the arc.  Away from z = 1 the plant's partial fractions
+cancel: at high frequencies their sum is hundreds of times smaller than its terms, and its
+enclosure over a cell is as many times wider than the sum.  There the plant is also enclosed by
+its series in the coefficients of D (the section "the plant's sum as a series" below), which has
+no such cancellation, and the narrower enclosure is kept.  A piece whose F-ball holds 0, or whose
 ||S|| bound 1/min |F| is above the target, is split in the arc or in the cell, whichever
 dimension makes the larger part of the ball's width.  ||S||inf < 1/min|F| on a piece, so the
 largest such bound over the cover is an upper bound ``S_upper`` of the worst case; point
@@ -80,7 +84,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from flint import acb, acb_mat, acb_poly, arb, arb_mat, ctx
+from flint import acb, acb_mat, acb_poly, acb_series, arb, arb_mat, ctx
 
 from derive.errors import InputError
 from derive.lti.sampling import split_delay
@@ -305,17 +309,10 @@ class _Plant:
         self.ok = terms is not None
 
 
-def _plant_terms(model, other, M, H, ts, f, grads=False):
-    """(mu_i, w_i) acb enclosures over the cell, or None when the roots of D are not isolated; with
-    ``grads`` also their derivatives in load mass and h_b, ((dmu_i/dm, dw_i/dm), (dmu_i/dh, dw_i/dh))."""
-    c = _coefficients(model, other, M, H)
-    n = model.n_den
-    den = [arb(1)] + list(c[:n])
-    num = list(c[n:])
-    dden = [arb(n - k) * den[k] for k in range(n)]
-    approx = np.roots([float(x.mid()) for x in den])
+def _isolated_roots(den, dden):
+    """Disjoint Krawczyk discs (acb), one root of every member of the ball family D each, or None."""
     roots = []
-    for x0 in approx:
+    for x0 in np.roots([float(x.mid()) for x in den]):
         X = _krawczyk(den, dden, complex(x0))
         if X is None:
             return None
@@ -324,6 +321,122 @@ def _plant_terms(model, other, M, H, ts, f, grads=False):
         for j in range(i):
             if roots[i].overlaps(roots[j]):
                 return None
+    return roots
+
+
+# --------------------------------------------------------------------------- the plant's sum as a series
+#
+# With N constant (b: the plant's relative degree is two, G(s) = b s / D(s)), the sum of the pulse
+# transfer function is, exactly,
+#
+#     S(z) = sum_i w_i / (z - mu_i) = b sum_i phi(lambda_i) / D'(lambda_i) = b phi[lambda_1, lambda_2, lambda_3],
+#     phi(lambda) = exp(lambda (Ts - f)) / (z - exp(lambda Ts)),
+#
+# the second divided difference of phi at the roots of D.  Expanded about a fixed real c0,
+# phi(c0 + y) = sum_j phi_j y^j, the divided difference of y^j at the shifted roots y_i = lambda_i - c0
+# is h_(j-2)(y_1, y_2, y_3), the complete homogeneous symmetric polynomial, whose recurrence has the
+# coefficients of Q(y) = D(c0 + y) = y^3 + q2 y^2 + q1 y + q0: h_k = -q2 h_(k-1) - q1 h_(k-2) - q0 h_(k-3).
+# So S = b sum_(j >= 2) phi_j h_(j-2): no root and no difference of nearly equal terms.  The sum over
+# the roots cancels (sum_i c_i = sum_i c_i lambda_i = 0 for the step response's residues c_i), and
+# its enclosure over a cell is wider than S by that cancellation (several hundred times at high
+# frequencies); the series' is not.  The tail after J terms is bounded by Cauchy's estimate
+# |phi_j| <= M rho^-j (M >= |phi| on the disc |y| <= rho, inside the region where phi is
+# analytic: the nearest zero of z - exp(lambda Ts) lies at distance >= theta / Ts from the real
+# axis) and |h_k| <= C(k + 2, 2) r^k (r >= every |y_i|):
+#
+#     |sum_(j > J) phi_j h_(j-2)| <= M rho^-2 sum_(k > J - 2) C(k + 2, 2) x^k,  x = r / rho < 1,
+#
+# where the terms t_k = C(k + 2, 2) x^k of that sum fall by at least the ratio q = x (K + 3) / (K + 1)
+# from k = K = J - 1 on, so that the sum is at most t_K / (1 - q) when q < 1.  (de Boor, "Divided differences", Surveys in
+# Approximation Theory 1 (2005), 46-69: the divided difference of monomials; Henrici, Applied and
+# Computational Complex Analysis I, 1974, section 2.2: Cauchy's estimate.)
+
+#: Taylor coefficients phi_0 .. phi_J of the series.
+_SERIES_TERMS = 32
+#: The disc of Cauchy's estimate has radius rho = min(_SERIES_RADIUS theta_lo / Ts, _SERIES_REACH r0)
+#: (r0: the largest |lambda_i - c0| at the box centre), and |phi| is bounded on the square around it
+#: (corners at rho sqrt 2 < theta_lo / Ts from c0, inside the region where phi is analytic); a disc
+#: much wider than the roots' would only loosen M (the ratio r / rho of about 1/3 makes the tail
+#: after _SERIES_TERMS terms negligible).
+_SERIES_RADIUS = 0.6
+_SERIES_REACH = 3.0
+
+
+def _series_cell(den, num, c0):
+    """(b, h, r) of the cell (module section above; h the column h_0, ..., h_(J-2)), or None when N
+    is not a constant or the roots are not isolated."""
+    if len(num) != 1 or len(den) != 4:
+        return None
+    n = len(den) - 1
+    dden = [arb(n - k) * den[k] for k in range(n)]
+    roots = _isolated_roots(den, dden)
+    if roots is None:
+        return None
+    c = arb(c0)
+    r = max((lam - c).abs_upper() for lam in roots)
+    a2, a1, a0 = den[1], den[2], den[3]
+    q2 = a2 + 3 * c
+    q1 = (3 * c + 2 * a2) * c + a1
+    q0 = ((c + a2) * c + a1) * c + a0
+    h = [arb(1), -q2]
+    h.append(-q2 * h[1] - q1)
+    while len(h) < _SERIES_TERMS - 1:
+        h.append(-q2 * h[-1] - q1 * h[-2] - q0 * h[-3])
+    return num[0], acb_mat([[acb(v)] for v in h]), r
+
+
+def _series_arc(z, theta_lo, ts, t_after, c0, reach):
+    """(rho, M, phi) of the arc whose lowest angle is ``theta_lo`` (module section above; phi the row
+    phi_2, ..., phi_J; the disc's radius at most ``reach``), or None when the disc is empty or |phi| is not
+    bounded on it."""
+    rho = min(_SERIES_RADIUS * theta_lo / ts, reach)
+    if not rho > 0:
+        return None
+    ts_, ta = arb(ts), arb(t_after)
+    old = ctx.cap
+    ctx.cap = _SERIES_TERMS + 1
+    try:
+        y = acb_series([acb(c0), 1])
+        phi = (y * ta).exp() / (z - (y * ts_).exp())
+        coefs = [phi[j] for j in range(2, _SERIES_TERMS + 1)]
+    finally:
+        ctx.cap = old
+    square = acb(arb(c0, rho), arb(0, rho))
+    bound = (square * ta).exp() / (z - (square * ts_).exp())
+    if not (bound.is_finite() and all(c.is_finite() for c in coefs)):
+        return None
+    return arb(rho), bound.abs_upper(), acb_mat([coefs])
+
+
+def _series_sum(cell_data, arc_data):
+    """An enclosure of the plant's sum S over the piece (module section above), or None when the
+    series does not converge (r >= rho)."""
+    b, h, r = cell_data
+    rho, M, phi = arc_data
+    x = r / rho
+    k = _SERIES_TERMS - 1
+    q = x * (k + 3) / (k + 1)
+    if not q < 1:
+        return None
+    total = (phi * h)[0, 0]
+    tail = (M / (rho * rho) * arb((k + 2) * (k + 1) // 2) * x ** k / (1 - q)).upper()
+    if not tail.is_finite():
+        return None
+    return b * (total + acb(arb(0, tail), arb(0, tail)))
+
+
+def _plant_terms(model, other, M, H, ts, f, grads=False, coefs=None):
+    """(mu_i, w_i) acb enclosures over the cell, or None when the roots of D are not isolated; with
+    ``grads`` also their derivatives in load mass and h_b, ((dmu_i/dm, dw_i/dm), (dmu_i/dh, dw_i/dh)).
+    ``coefs``: the cell's coefficients (:func:`_coefficients`) when already computed."""
+    c = _coefficients(model, other, M, H) if coefs is None else coefs
+    n = model.n_den
+    den = [arb(1)] + list(c[:n])
+    num = list(c[n:])
+    dden = [arb(n - k) * den[k] for k in range(n)]
+    roots = _isolated_roots(den, dden)
+    if roots is None:
+        return None
     t_after = arb(ts) - arb(f)
     if grads:
         gm, gh = model.d_mass(M, H, *other), model.d_height(M, H, *other)
@@ -499,7 +612,16 @@ class _Problem:
         self._cells = {}
         self._points = {}
         self._arcs = {}
+        self._arc_series = {}
         self.plant_evals = 0
+        # the expansion point of the plant's series: the mean of the roots of D at the box centre
+        (m_lo, m_hi), (h_lo, h_hi) = box.bounds
+        centre = self.model.value(arb(0.5 * (m_lo + m_hi)), arb(0.5 * (h_lo + h_hi)), *self.other)
+        self.c0 = -float(centre[0].mid()) / 3.0
+        roots = np.roots([1.0] + [float(c.mid()) for c in centre[:self.model.n_den]])
+        # to 3 digits: the disc does not depend on the last bits of a computed root (rigour does not
+        # depend on it at all: the cell's own root discs bound the series)
+        self.series_reach = float(f"{_SERIES_REACH * float(np.max(np.abs(roots - self.c0))):.3g}")
 
     def point_terms(self, m, h):
         key = (m, h)
@@ -513,20 +635,24 @@ class _Problem:
 
     def cell(self, key):
         """The plant over the cell: terms with gradients, terms at its centre, the cell's offsets from
-        its centre; not ``ok`` when the roots were not isolated."""
+        its centre, the cell's part of the plant's series (:func:`_series_cell`, or None); not
+        ``ok`` when the roots were not isolated."""
         hit = self._cells.get(key)
         if hit is None:
             (m0, m1), (h0, h1) = key
             self.plant_evals += 1
             M, H = _interval(m0, m1), _interval(h0, h1)
             mm, hm = 0.5 * (m0 + m1), 0.5 * (h0 + h1)
-            over = _plant_terms(self.model, self.other, M, H, self.ts, self.f, grads=True)
+            coefs = _coefficients(self.model, self.other, M, H)
+            over = _plant_terms(self.model, self.other, M, H, self.ts, self.f, grads=True, coefs=coefs)
             centre = self.point_terms(mm, hm)
             if over is None or centre is None:
                 hit = _Plant(None)
             else:
+                n = self.model.n_den
+                series = _series_cell([arb(1)] + list(coefs[:n]), list(coefs[n:]), self.c0)
                 flat = tuple((mu, w, p[0][0], p[0][1], p[1][0], p[1][1]) for mu, w, p in over)
-                hit = _Plant((flat, centre, M - arb(mm), H - arb(hm)))
+                hit = _Plant((flat, centre, M - arb(mm), H - arb(hm), series))
             if len(self._cells) > 200_000:
                 self._cells.clear()
             self._cells[key] = hit
@@ -548,6 +674,18 @@ class _Problem:
                 self._arcs.clear()
             self._arcs[key] = hit
         return hit
+
+    def arc_series(self, a, b):
+        """The arc's part of the plant's series (:func:`_series_arc`), or None."""
+        key = (a, b)
+        if key not in self._arc_series:
+            z = self.arc(a, b)[0]
+            hit = (_series_arc(z, a, self.ts, self.ts - self.f, self.c0, self.series_reach)
+                   if a > 0 else None)
+            if len(self._arc_series) > 200_000:
+                self._arc_series.clear()
+            self._arc_series[key] = hit
+        return self._arc_series[key]
 
     @staticmethod
     def theta(a, b):
@@ -581,7 +719,7 @@ class _Problem:
         plant = self.cell(cell)
         if not plant.ok:
             return None, None, _NOT_EVALUATED
-        over, centre, dm, dh = plant.terms
+        over, centre, dm, dh, series = plant.terms
         z, kz, dk, pz, dpz, iz, dt = self.arc(a, b)
         if not (kz.is_finite() and dk.is_finite()):
             return None, None, _NOT_EVALUATED
@@ -599,6 +737,12 @@ class _Problem:
         kp = kz * pz
         terms = (kp * g0 * dm, kp * g1 * dh, iz * (dk * G + kz * (dpz * S + pz * dS)) * dt)
         plain = 1 + kz * G
+        arc_series = self.arc_series(a, b) if series is not None else None
+        S2 = _series_sum(series, arc_series) if arc_series is not None else None
+        if S2 is not None:
+            plain2 = 1 + kz * (pz * S2)
+            if plain2.is_finite() and (not plain.is_finite() or _width(plain2) < _width(plain)):
+                plain = plain2
         if F0 is None:
             return (plain if plain.is_finite() else None), None, F0
         mv = F0 + terms[0] + terms[1] + terms[2]
