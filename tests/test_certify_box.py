@@ -111,8 +111,9 @@ def test_series_enclosure_of_the_plant_holds_on_pieces_and_is_narrower_at_high_f
         assert plant.ok, cell
         over, _, _, _, series = plant.terms
         z, _, _, pz, _, _, _ = prob.arc(a, b)
-        S2 = box_proof._series_sum(series, prob.arc_series(a, b))
-        assert S2 is not None, (cell, a)
+        value = box_proof._series_value(series, prob.arc_series(a, b))
+        assert value is not None, (cell, a)
+        S2 = value[0]
         G2 = pz * S2
         for _ in range(6):
             m, h, th = rng.uniform(m0, m0 + dm), rng.uniform(h0, h0 + dh), rng.uniform(a, b)
@@ -131,6 +132,42 @@ def test_series_enclosure_of_the_plant_holds_on_pieces_and_is_narrower_at_high_f
                 S = S + w / (z - mu)
             assert box_proof._width(S2) < box_proof._width(S), (cell, a, S2, S)
     assert checked == 24 * 6
+
+
+def test_series_derivatives_of_the_plant_hold_on_pieces():
+    # dS/dz, dS/d(load mass), dS/dh_b over a piece from the series against the same derivatives at
+    # random points of it from the other path: the sum over the isolated roots with their
+    # derivatives (at a point its balls are narrow)
+    prob = box_proof._Problem(PS, BOX, _design(), TS, TAU)
+    rng = np.random.default_rng(11)
+    (m_lo, m_hi), (h_lo, h_hi) = BOX.bounds
+    dm, dh, da = (m_hi - m_lo) / 16, (h_hi - h_lo) / 64, math.pi / 64
+    checked = 0
+    for _ in range(16):
+        m0, h0 = rng.uniform(m_lo, m_hi - dm), rng.uniform(h_lo, h_hi - dh)
+        a = rng.uniform(0.15, math.pi - da)
+        cell, b = ((m0, m0 + dm), (h0, h0 + dh)), a + da
+        plant = prob.cell(cell)
+        arc = prob.arc_series(a, b)
+        value = box_proof._series_value(plant.terms[4], arc)
+        if value is None:          # the series does not converge on this piece: nothing to check
+            continue
+        derivs = box_proof._series_derivatives(plant.terms[4], arc, value[1])
+        assert derivs is not None
+        for _ in range(4):
+            m, h, th = rng.uniform(m0, m0 + dm), rng.uniform(h0, h0 + dh), rng.uniform(a, b)
+            terms = box_proof._plant_terms(prob.model, prob.other, box_proof.arb(m), box_proof.arb(h), TS,
+                                           prob.f, grads=True)
+            zp = box_proof.acb(0, th).exp()
+            dz = dmass = dheight = 0
+            for mu, w, ((dmu0, dw0), (dmu1, dw1)) in terms:
+                r = 1 / (zp - mu)
+                dz, dmass, dheight = (dz - w * r * r, dmass + dw0 * r + dmu0 * w * r * r,
+                                      dheight + dw1 * r + dmu1 * w * r * r)
+            for name, got, ref in zip(("d/dz", "d/dm", "d/dh"), derivs, (dz, dmass, dheight)):
+                assert got.overlaps(ref), (name, cell, th, got, ref)
+            checked += 1
+    assert checked >= 40
 
 
 @pytest.mark.parametrize("k", [0.5, 1.0, 2.0])

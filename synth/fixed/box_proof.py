@@ -46,7 +46,9 @@ such discs: all three roots), then F on the arc.  Away from z = 1 the plant's pa
 cancel: at high frequencies their sum is hundreds of times smaller than its terms, and its
 enclosure over a cell is as many times wider than the sum.  There the plant is also enclosed by
 its series in the coefficients of D (the section "the plant's sum as a series" below), which has
-no such cancellation, and the narrower enclosure is kept.  A piece whose F-ball holds 0, or whose
+no such cancellation, and the narrower enclosure is kept (of the plant and of its derivatives).
+Where F moves along a circle |F| = const across a piece, |F| is bounded from below by F's
+component along F(x0) (the radial bound), which such a motion does not lower.  A piece whose F-ball holds 0, or whose
 ||S|| bound 1/min |F| is above the target, is split in the arc or in the cell, whichever
 dimension makes the larger part of the ball's width.  ||S||inf < 1/min|F| on a piece, so the
 largest such bound over the cover is an upper bound ``S_upper`` of the worst case; point
@@ -347,12 +349,16 @@ def _isolated_roots(den, dden):
 #     |sum_(j > J) phi_j h_(j-2)| <= M rho^-2 sum_(k > J - 2) C(k + 2, 2) x^k,  x = r / rho < 1,
 #
 # where the terms t_k = C(k + 2, 2) x^k of that sum fall by at least the ratio q = x (K + 3) / (K + 1)
-# from k = K = J - 1 on, so that the sum is at most t_K / (1 - q) when q < 1.  (de Boor, "Divided differences", Surveys in
+# from k = K = J - 1 on, so that the sum is at most t_K / (1 - q) when q < 1.  The derivatives of S
+# are series of the same kind: dS/dz with psi = d phi / dz = -phi / (z - exp(lambda Ts)) (its own
+# Cauchy bound M'), and dS/dx for x = load mass, h_b with (db/dx) sum phi_j h_(j-2) + b sum phi_j
+# dh_(j-2)/dx, dh_k/dx from the recurrence differentiated and, for the tail,
+# |dh_k/dx| <= k C(k + 2, 2) r^(k-1) L (L >= every |d lambda_i / dx|).  (de Boor, "Divided differences", Surveys in
 # Approximation Theory 1 (2005), 46-69: the divided difference of monomials; Henrici, Applied and
 # Computational Complex Analysis I, 1974, section 2.2: Cauchy's estimate.)
 
 #: Taylor coefficients phi_0 .. phi_J of the series.
-_SERIES_TERMS = 32
+_SERIES_TERMS = 64
 #: The disc of Cauchy's estimate has radius rho = min(_SERIES_RADIUS theta_lo / Ts, _SERIES_REACH r0)
 #: (r0: the largest |lambda_i - c0| at the box centre), and |phi| is bounded on the square around it
 #: (corners at rho sqrt 2 < theta_lo / Ts from c0, inside the region where phi is analytic); a disc
@@ -362,9 +368,41 @@ _SERIES_RADIUS = 0.6
 _SERIES_REACH = 3.0
 
 
-def _series_cell(den, num, c0):
-    """(b, h, r) of the cell (module section above; h the column h_0, ..., h_(J-2)), or None when N
-    is not a constant or the roots are not isolated."""
+def _tail(M, rho, x, factor, k, first):
+    """Upper bound (arb) of M rho^-2 factor sum_(i >= k) t_i with t_i = w(i) x^i, where the ratio
+    t_(i+1) / t_i = x (i + 3) / (i + 1) (``first`` false, w(i) = C(i + 2, 2)) or x (i + 3) / i
+    (``first`` true, w(i) = i C(i + 2, 2)) falls with i, so the sum is at most t_k / (1 - ratio at
+    k); None when that ratio is not below 1."""
+    q = x * (k + 3) / (k if first else k + 1)
+    if not q < 1:
+        return None
+    w = (k + 2) * (k + 1) // 2 * (k if first else 1)
+    t = (M / (rho * rho) * factor * arb(w) * x ** k / (1 - q)).upper()
+    return t if t.is_finite() else None
+
+
+def _disc(v, r):
+    """The ball v plus a square of half-width r (it holds the disc of radius r)."""
+    return v + acb(arb(0, r), arb(0, r))
+
+
+@dataclass(frozen=True)
+class _SeriesCell:
+    """The cell's part of the plant's series: N = b, the columns h_0 .. h_(J-2) and their
+    derivatives in load mass and h_b, r >= every |lambda_i - c0| and L >= every |d lambda_i / dx|."""
+
+    b: object
+    db: tuple
+    h: object
+    dh: tuple
+    r: object
+    L: tuple
+
+
+def _series_cell(den, num, dden_x, dnum_x, c0):
+    """:class:`_SeriesCell` of the cell (module section above) from the coefficients of D and N and
+    their derivatives in load mass and h_b (``dden_x``, ``dnum_x``: one list per parameter, D's
+    without its leading 1), or None when N is not a constant or the roots are not isolated."""
     if len(num) != 1 or len(den) != 4:
         return None
     n = len(den) - 1
@@ -374,6 +412,10 @@ def _series_cell(den, num, c0):
         return None
     c = arb(c0)
     r = max((lam - c).abs_upper() for lam in roots)
+    L = []
+    for g in dden_x:                      # d lambda / dx = -(dD/dx)(lambda) / D'(lambda)
+        slopes = [(_horner(list(g), lam) / _horner(dden, lam)).abs_upper() for lam in roots]
+        L.append(max(slopes))
     a2, a1, a0 = den[1], den[2], den[3]
     q2 = a2 + 3 * c
     q1 = (3 * c + 2 * a2) * c + a1
@@ -382,13 +424,23 @@ def _series_cell(den, num, c0):
     h.append(-q2 * h[1] - q1)
     while len(h) < _SERIES_TERMS - 1:
         h.append(-q2 * h[-1] - q1 * h[-2] - q0 * h[-3])
-    return num[0], acb_mat([[acb(v)] for v in h]), r
+    dh = []
+    for e2, e1, e0 in dden_x:
+        d2, d1, d0 = e2, 2 * c * e2 + e1, (c * e2 + e1) * c + e0
+        g = [arb(0), -d2]
+        g.append(-d2 * h[1] - q2 * g[1] - d1)
+        for k in range(3, len(h)):
+            g.append(-d2 * h[k - 1] - q2 * g[k - 1] - d1 * h[k - 2] - q1 * g[k - 2] - d0 * h[k - 3] - q0 * g[k - 3])
+        dh.append(acb_mat([[acb(v)] for v in g]))
+    return _SeriesCell(num[0], tuple(d[0] for d in dnum_x), acb_mat([[acb(v)] for v in h]), tuple(dh), r,
+                       tuple(L))
 
 
 def _series_arc(z, theta_lo, ts, t_after, c0, reach):
-    """(rho, M, phi) of the arc whose lowest angle is ``theta_lo`` (module section above; phi the row
-    phi_2, ..., phi_J; the disc's radius at most ``reach``), or None when the disc is empty or |phi| is not
-    bounded on it."""
+    """(rho, M, phi, M', psi) of the arc whose lowest angle is ``theta_lo`` (module section above):
+    the rows phi_2 .. phi_J and psi_2 .. psi_J of phi and of psi = d phi / dz = -exp(lambda (Ts -
+    f)) / (z - exp(lambda Ts))^2, M and M' bounds of |phi| and |psi| on the disc of radius rho (at
+    most ``reach``); None when the disc is empty or they are not bounded on it."""
     rho = min(_SERIES_RADIUS * theta_lo / ts, reach)
     if not rho > 0:
         return None
@@ -397,38 +449,56 @@ def _series_arc(z, theta_lo, ts, t_after, c0, reach):
     ctx.cap = _SERIES_TERMS + 1
     try:
         y = acb_series([acb(c0), 1])
-        phi = (y * ta).exp() / (z - (y * ts_).exp())
-        coefs = [phi[j] for j in range(2, _SERIES_TERMS + 1)]
+        num, den = (y * ta).exp(), z - (y * ts_).exp()
+        phi = num / den
+        psi = -phi / den
+        rows = [[s_[j] for j in range(2, _SERIES_TERMS + 1)] for s_ in (phi, psi)]
     finally:
         ctx.cap = old
     square = acb(arb(c0, rho), arb(0, rho))
-    bound = (square * ta).exp() / (z - (square * ts_).exp())
-    if not (bound.is_finite() and all(c.is_finite() for c in coefs)):
+    den = z - (square * ts_).exp()
+    bound = (square * ta).exp() / den
+    bound_psi = -bound / den
+    if not (bound.is_finite() and bound_psi.is_finite() and all(v.is_finite() for row in rows for v in row)):
         return None
-    return arb(rho), bound.abs_upper(), acb_mat([coefs])
+    return arb(rho), bound.abs_upper(), acb_mat([rows[0]]), bound_psi.abs_upper(), acb_mat([rows[1]])
 
 
-def _series_sum(cell_data, arc_data):
-    """An enclosure of the plant's sum S over the piece (module section above), or None when the
-    series does not converge (r >= rho)."""
-    b, h, r = cell_data
-    rho, M, phi = arc_data
-    x = r / rho
+def _series_value(cell, arc_data):
+    """(S, T): enclosures of the plant's sum S = b T over the piece (module section above), or None
+    when the series does not converge there (r >= rho)."""
+    rho, M, phi, _, _ = arc_data
+    t = _tail(M, rho, cell.r / rho, arb(1), _SERIES_TERMS - 1, False)
+    if t is None:
+        return None
+    T = _disc((phi * cell.h)[0, 0], t)
+    return cell.b * T, T
+
+
+def _series_derivatives(cell, arc_data, T):
+    """Enclosures of dS/dz, dS/d(load mass), dS/dh_b over the piece (module section above; T from
+    :func:`_series_value`), or None when the series does not converge there."""
+    rho, M, _, Mp, psi = arc_data
+    x = cell.r / rho
     k = _SERIES_TERMS - 1
-    q = x * (k + 3) / (k + 1)
-    if not q < 1:
+    t = _tail(Mp, rho, x, arb(1), k, False)
+    if t is None:
         return None
-    total = (phi * h)[0, 0]
-    tail = (M / (rho * rho) * arb((k + 2) * (k + 1) // 2) * x ** k / (1 - q)).upper()
-    if not tail.is_finite():
-        return None
-    return b * (total + acb(arb(0, tail), arb(0, tail)))
+    out = [cell.b * _disc((psi * cell.h)[0, 0], t)]
+    phi = arc_data[2]
+    for db, dh, L in zip(cell.db, cell.dh, cell.L):
+        t = _tail(M, rho, x, L / cell.r, k, True)
+        if t is None:
+            return None
+        out.append(db * T + cell.b * _disc((phi * dh)[0, 0], t))
+    return tuple(out)
 
 
-def _plant_terms(model, other, M, H, ts, f, grads=False, coefs=None):
+def _plant_terms(model, other, M, H, ts, f, grads=False, coefs=None, derivs=None):
     """(mu_i, w_i) acb enclosures over the cell, or None when the roots of D are not isolated; with
     ``grads`` also their derivatives in load mass and h_b, ((dmu_i/dm, dw_i/dm), (dmu_i/dh, dw_i/dh)).
-    ``coefs``: the cell's coefficients (:func:`_coefficients`) when already computed."""
+    ``coefs``, ``derivs``: the cell's coefficients (:func:`_coefficients`) and their derivatives in
+    load mass and h_b over the cell, when already computed."""
     c = _coefficients(model, other, M, H) if coefs is None else coefs
     n = model.n_den
     den = [arb(1)] + list(c[:n])
@@ -439,7 +509,7 @@ def _plant_terms(model, other, M, H, ts, f, grads=False, coefs=None):
         return None
     t_after = arb(ts) - arb(f)
     if grads:
-        gm, gh = model.d_mass(M, H, *other), model.d_height(M, H, *other)
+        gm, gh = derivs if derivs is not None else (model.d_mass(M, H, *other), model.d_height(M, H, *other))
         gd = [([arb(0)] + list(g[:n]), list(g[n:])) for g in (gm, gh)]
         ddden = [arb((n - k) * (n - k - 1)) * den[k] for k in range(n - 1)]
         dnum = [arb(len(num) - 1 - k) * num[k] for k in range(len(num) - 1)] or [arb(0)]
@@ -644,13 +714,16 @@ class _Problem:
             M, H = _interval(m0, m1), _interval(h0, h1)
             mm, hm = 0.5 * (m0 + m1), 0.5 * (h0 + h1)
             coefs = _coefficients(self.model, self.other, M, H)
-            over = _plant_terms(self.model, self.other, M, H, self.ts, self.f, grads=True, coefs=coefs)
+            derivs = (self.model.d_mass(M, H, *self.other), self.model.d_height(M, H, *self.other))
+            over = _plant_terms(self.model, self.other, M, H, self.ts, self.f, grads=True, coefs=coefs,
+                                derivs=derivs)
             centre = self.point_terms(mm, hm)
             if over is None or centre is None:
                 hit = _Plant(None)
             else:
                 n = self.model.n_den
-                series = _series_cell([arb(1)] + list(coefs[:n]), list(coefs[n:]), self.c0)
+                series = _series_cell([arb(1)] + list(coefs[:n]), list(coefs[n:]),
+                                      [list(g[:n]) for g in derivs], [list(g[n:]) for g in derivs], self.c0)
                 flat = tuple((mu, w, p[0][0], p[0][1], p[1][0], p[1][1]) for mu, w, p in over)
                 hit = _Plant((flat, centre, M - arb(mm), H - arb(hm), series))
             if len(self._cells) > 200_000:
@@ -707,15 +780,21 @@ class _Problem:
         val = 1 + kz * pz * S
         return val if val.is_finite() else None
 
-    def F(self, cell, a, b):
-        """``(F, parts, F0)``: an enclosure of 1 + G_d K_d over the piece, the widths its load mass, h_b and
-        arc contribute (mean-value form about the piece's centre) or None, and 1 + G_d K_d at the
-        centre (:meth:`point_F`; :data:`_NOT_EVALUATED` when the piece's plant or controller was
-        not enclosed).
+    def F(self, cell, a, b, enough=math.inf):
+        """``(lower, parts, F0)``: a lower bound (arb, exact) of |1 + G_d K_d| over the piece (None when
+        none was found), the widths its load mass, h_b and arc contribute to that bound (None when
+        it is the plain evaluation's), and 1 + G_d K_d at the centre (:meth:`point_F`;
+        :data:`_NOT_EVALUATED` when the piece's plant or controller was not enclosed).
 
-        F(x) lies in F(x0) + sum_j dF/dx_j(piece) (x_j - x0_j) (the mean-value theorem: the
-        integral of the gradient along the segment stays in the convex ball of its values); the
-        plain evaluation is an enclosure too, and the narrower of the two is kept."""
+        F(x) lies in F(x0) + sum_j (x_j - x0_j) G_j, G_j the ball of dF/dx_j over the piece (the
+        mean-value theorem: the integral of the gradient along the segment stays in the convex
+        ball of its values).  The plain evaluation is an enclosure too, and the narrower of the
+        two gives |F| >= its abs_lower.  The plant's sum comes from the sum over the roots or,
+        where it is narrower, from the series (:func:`_series_value`).  When that bound of
+        ||S|| = 1/|F| is above ``enough`` (the piece would be split), the derivatives of the sum
+        come from the series too where narrower (:func:`_series_derivatives`), and the radial
+        bound (:func:`_radial_lower`) is tried: where |F| is smallest along a direction, dF/dx_j
+        is tangential to the circle |F| = const, and its first-order part does not lower |F|."""
         plant = self.cell(cell)
         if not plant.ok:
             return None, None, _NOT_EVALUATED
@@ -733,24 +812,43 @@ class _Problem:
             dS = dS - wrr
             g0 = g0 + dw0 * r + dmu0 * wrr
             g1 = g1 + dw1 * r + dmu1 * wrr
-        G = pz * S
-        kp = kz * pz
-        terms = (kp * g0 * dm, kp * g1 * dh, iz * (dk * G + kz * (dpz * S + pz * dS)) * dt)
-        plain = 1 + kz * G
         arc_series = self.arc_series(a, b) if series is not None else None
-        S2 = _series_sum(series, arc_series) if arc_series is not None else None
-        if S2 is not None:
-            plain2 = 1 + kz * (pz * S2)
-            if plain2.is_finite() and (not plain.is_finite() or _width(plain2) < _width(plain)):
-                plain = plain2
-        if F0 is None:
-            return (plain if plain.is_finite() else None), None, F0
-        mv = F0 + terms[0] + terms[1] + terms[2]
-        if not mv.is_finite():
-            return (plain if plain.is_finite() else None), None, F0
-        parts = (float(terms[0].abs_upper()), float(terms[1].abs_upper()), float(terms[2].abs_upper()))
-        best = mv if (not plain.is_finite() or _width(mv) <= _width(plain)) else plain
-        return best, parts, F0
+        value = _series_value(series, arc_series) if arc_series is not None else None
+        if value is not None and value[0].is_finite() and _radius(value[0]) < _radius(S):
+            S = value[0]
+        offsets = (dm, dh, dt)
+
+        def bound(S, dS, g0, g1, radial):
+            G = pz * S
+            kp = kz * pz
+            grads = (kp * g0, kp * g1, iz * (dk * G + kz * (dpz * S + pz * dS)))
+            terms = tuple(g * o for g, o in zip(grads, offsets))
+            plain = 1 + kz * G
+            if F0 is None:
+                return (plain.abs_lower() if plain.is_finite() else None), None
+            mv = F0 + terms[0] + terms[1] + terms[2]
+            if not mv.is_finite():
+                return (plain.abs_lower() if plain.is_finite() else None), None
+            parts = (float(terms[0].abs_upper()), float(terms[1].abs_upper()), float(terms[2].abs_upper()))
+            best = mv if (not plain.is_finite() or _width(mv) <= _width(plain)) else plain
+            lower = best.abs_lower()
+            if radial:
+                found = _radial_lower(F0, grads, offsets)
+                if found is not None and found[0] > lower:
+                    lower, parts = found
+            return lower, parts
+
+        lower, parts = bound(S, dS, g0, g1, False)
+        if _s_bound(lower) <= enough or F0 is None:
+            return lower, parts, F0
+        derivs = _series_derivatives(series, arc_series, value[1]) if value is not None else None
+        if derivs is not None:
+            dS, g0, g1 = (new if new.is_finite() and _radius(new) < _radius(old) else old
+                          for new, old in zip(derivs, (dS, g0, g1)))
+        tight, tight_parts = bound(S, dS, g0, g1, True)
+        if tight is not None and (lower is None or tight > lower):
+            lower, parts = tight, tight_parts
+        return lower, parts, F0
 
     def point_radius(self, m, h):
         """Rigorous bounds of the spectral radius at one point: the loop's roots isolated from
@@ -770,14 +868,33 @@ class _Problem:
 _NOT_EVALUATED = object()
 
 
-def _s_bound(F):
-    """Upper bound of 1/|F| (inf when 0 may lie in the ball)."""
-    if F is None:
-        return math.inf
-    lo = F.abs_lower()
+def _radial_lower(F0, grads, offsets):
+    """``(lower, parts)``: |F| >= lower on the piece from the component of F along F(x0), or None.
+
+    With u = conj(F(x0)) (the ball's midpoint), for every x of the piece
+    Re(u F(x)) >= Re(u F0) - sum_j max |x_j - x0_j| max |Re(u G_j)|, and |F(x)| >= Re(u F(x)) / |u|:
+    the parts of the gradients orthogonal to F(x0) drop out.  Every step is a ball operation, and
+    the bound is the lower end of the resulting ball (rigorous).  ``parts`` are the terms of the
+    sum (relative to |u|), the widths each dimension contributes."""
+    c = complex(float(F0.real.mid()), float(F0.imag.mid()))
+    if c == 0 or not math.isfinite(abs(c)):
+        return None
+    u = acb(c.real, -c.imag)
+    val = (u * F0).real
+    terms = [(u * g).real.abs_upper() * o.abs_upper() for g, o in zip(grads, offsets)]
+    for t in terms:
+        val = val - t
+    lo = val.lower()
     if not lo > 0:
+        return None
+    return (lo / abs(u).upper()).lower(), tuple(float(t) / abs(c) for t in terms)
+
+
+def _s_bound(lower):
+    """Upper bound of 1/|F| from a lower bound (arb) of |F| (inf when it is None or not positive)."""
+    if lower is None or not lower > 0:
         return math.inf
-    return math.nextafter(float((1 / lo).upper()), math.inf)
+    return math.nextafter(float((1 / lower).upper()), math.inf)
 
 
 def _s_point(F):
@@ -788,6 +905,11 @@ def _s_point(F):
     if not hi.is_finite() or not hi > 0:
         return math.nan
     return math.nextafter(float((1 / hi).lower()), -math.inf)
+
+
+def _radius(v):
+    """The half-widths of a complex ball, real plus imaginary."""
+    return float(v.real.rad()) + float(v.imag.rad())
 
 
 def _width(F):
@@ -881,9 +1003,11 @@ def certify_box(K, parameter_set, spec, box=None, rtol=DEFAULT_RTOL, max_pieces=
     count = [0]
 
     def push(cell, a, b):
-        F, parts, F0 = prob.F(cell, a, b)
+        # a piece whose bound is below the stopping level now is never split (that level only
+        # rises): its cheap bound is enough
+        lower, parts, F0 = prob.F(cell, a, b, enough=s_lower * (1 + rtol))
         count[0] += 1
-        ub = _s_bound(F)
+        ub = _s_bound(lower)
         heapq.heappush(heap, (-ub, count[0], cell, a, b, parts, F0))
         return ub
 
@@ -897,11 +1021,11 @@ def certify_box(K, parameter_set, spec, box=None, rtol=DEFAULT_RTOL, max_pieces=
             s_lower = v
         return F
 
-    for i in range(len(ms) - 1):
-        for j in range(len(hs) - 1):
-            cell = ((float(ms[i]), float(ms[i + 1])), (float(hs[j]), float(hs[j + 1])))
-            for k in range(len(arcs0) - 1):
-                push(cell, float(arcs0[k]), float(arcs0[k + 1]))
+    cells = [((float(ms[i]), float(ms[i + 1])), (float(hs[j]), float(hs[j + 1])))
+             for i in range(len(ms) - 1) for j in range(len(hs) - 1)]
+    for cell in _enclosed_cells(prob, cells, span_m, span_h):
+        for k in range(len(arcs0) - 1):
+            push(cell, float(arcs0[k]), float(arcs0[k + 1]))
     for m, h in points:
         for th in arcs0:
             point_value(m, h, float(th))
@@ -968,6 +1092,29 @@ def certify_box(K, parameter_set, spec, box=None, rtol=DEFAULT_RTOL, max_pieces=
         return done(False, w, math.inf, math.nan if w else s_lower, (), count[0],
                     "unstable inside the box" if w else reason)
     return done(True, None, top, s_lower, cover, count[0], "")
+
+
+def _enclosed_cells(prob, cells, span_m, span_h):
+    """The cells, each split (its longer side relative to the box halved, as the branch and bound
+    splits a cell whose plant is not enclosed) until the plant over it is enclosed
+    (:meth:`_Problem.cell`), down to :data:`_CHECK_CELL` of the box: the initial cover's pieces
+    start from cells whose plant is enclosed, instead of each of their arcs splitting the cell."""
+    out = []
+    todo = list(reversed(cells))
+    while todo:
+        cell = todo.pop()
+        (m0, m1), (h0, h1) = cell
+        if prob.cell(cell).ok or max((m1 - m0) / span_m, (h1 - h0) / span_h) <= _CHECK_CELL:
+            out.append(cell)
+            continue
+        if (m1 - m0) / span_m >= (h1 - h0) / span_h:
+            mm = 0.5 * (m0 + m1)
+            halves = (((m0, mm), (h0, h1)), ((mm, m1), (h0, h1)))
+        else:
+            hm = 0.5 * (h0 + h1)
+            halves = (((m0, m1), (h0, hm)), ((m0, m1), (hm, h1)))
+        todo.extend(reversed(halves))
+    return out
 
 
 def _witness_at(prob, m, h):
