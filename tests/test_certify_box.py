@@ -93,20 +93,30 @@ def test_closed_form_plant_is_the_delayed_zoh_plant():
                 assert abs(got - ref) <= 1e-8 * abs(ref), (tau, m, h, th, got, ref)
 
 
+def _random_pieces(rng, count, theta_lo, samples):
+    """``count`` pieces of the branch and bound's size (1/16 of the load range, 1/64 of h_b's, an arc
+    of pi/64 from ``theta_lo`` up) at random places, each with ``samples`` random points of it:
+    ``[((cell, a, b), [(m, h, theta), ...]), ...]``."""
+    (m_lo, m_hi), (h_lo, h_hi) = BOX.bounds
+    dm, dh, da = (m_hi - m_lo) / 16, (h_hi - h_lo) / 64, math.pi / 64
+    out = []
+    for _ in range(count):
+        m0, h0 = rng.uniform(m_lo, m_hi - dm), rng.uniform(h_lo, h_hi - dh)
+        a = rng.uniform(theta_lo, math.pi - da)
+        points = [(rng.uniform(m0, m0 + dm), rng.uniform(h0, h0 + dh), rng.uniform(a, a + da))
+                  for _ in range(samples)]
+        out.append(((((m0, m0 + dm), (h0, h0 + dh)), a, a + da), points))
+    return out
+
+
 @pytest.mark.parametrize("tau", [0.0, TAU, 0.004])
 def test_series_enclosure_of_the_plant_holds_on_pieces_and_is_narrower_at_high_frequency(tau):
     # the plant over a piece (cell x arc) from its series in the coefficients of D (no roots, no
     # cancelling terms) against the independent delayed ZOH plant at random points of the piece;
     # at theta >= 0.5 (50 rad/s at Ts = 10 ms) it is narrower than the sum over the roots
     prob = box_proof._Problem(PS, BOX, _design(), TS, tau)
-    rng = np.random.default_rng(7)
-    (m_lo, m_hi), (h_lo, h_hi) = BOX.bounds
-    dm, dh, da = (m_hi - m_lo) / 16, (h_hi - h_lo) / 64, math.pi / 64
     checked = 0
-    for _ in range(24):
-        m0, h0 = rng.uniform(m_lo, m_hi - dm), rng.uniform(h_lo, h_hi - dh)
-        a = rng.uniform(0.3, math.pi - da)
-        cell, b = ((m0, m0 + dm), (h0, h0 + dh)), a + da
+    for (cell, a, b), points in _random_pieces(np.random.default_rng(7), 24, 0.3, 6):
         plant = prob.cell(cell)
         assert plant.ok, cell
         over, _, _, _, series = plant.terms
@@ -115,8 +125,7 @@ def test_series_enclosure_of_the_plant_holds_on_pieces_and_is_narrower_at_high_f
         assert value is not None, (cell, a)
         S2 = value[0]
         G2 = pz * S2
-        for _ in range(6):
-            m, h, th = rng.uniform(m0, m0 + dm), rng.uniform(h0, h0 + dh), rng.uniform(a, b)
+        for m, h, th in points:
             A, B, _ = matrices(BOX.parameters(PS.nominal, m, h, validate=False))
             Gd = ct.ss(*zoh_delayed(A, B, np.array([[1.0, 0.0, 0.0]]), TS, tau), np.zeros((1, 1)), dt=TS)
             zp = np.exp(1j * th)
@@ -139,14 +148,8 @@ def test_series_derivatives_of_the_plant_hold_on_pieces():
     # random points of it from the other path: the sum over the isolated roots with their
     # derivatives (at a point its balls are narrow)
     prob = box_proof._Problem(PS, BOX, _design(), TS, TAU)
-    rng = np.random.default_rng(11)
-    (m_lo, m_hi), (h_lo, h_hi) = BOX.bounds
-    dm, dh, da = (m_hi - m_lo) / 16, (h_hi - h_lo) / 64, math.pi / 64
     checked = 0
-    for _ in range(16):
-        m0, h0 = rng.uniform(m_lo, m_hi - dm), rng.uniform(h_lo, h_hi - dh)
-        a = rng.uniform(0.15, math.pi - da)
-        cell, b = ((m0, m0 + dm), (h0, h0 + dh)), a + da
+    for (cell, a, b), points in _random_pieces(np.random.default_rng(11), 16, 0.15, 4):
         plant = prob.cell(cell)
         arc = prob.arc_series(a, b)
         value = box_proof._series_value(plant.terms[4], arc)
@@ -154,8 +157,7 @@ def test_series_derivatives_of_the_plant_hold_on_pieces():
             continue
         derivs = box_proof._series_derivatives(plant.terms[4], arc, value[1])
         assert derivs is not None
-        for _ in range(4):
-            m, h, th = rng.uniform(m0, m0 + dm), rng.uniform(h0, h0 + dh), rng.uniform(a, b)
+        for m, h, th in points:
             terms = box_proof._plant_terms(prob.model, prob.other, box_proof.arb(m), box_proof.arb(h), TS,
                                            prob.f, grads=True)
             zp = box_proof.acb(0, th).exp()
