@@ -172,6 +172,33 @@ def test_series_derivatives_of_the_plant_hold_on_pieces():
     assert checked >= 40
 
 
+@pytest.mark.parametrize("k", [0.75, 2.0])
+def test_lower_bound_of_the_return_difference_holds_on_pieces(k):
+    # the bound of a piece (cheap and tight: the series, the radial bound) against |1 + G_d K_d| at
+    # random points of it, both responses from the independent discretisation, with their error
+    # bounds; pieces from z = 1 (the root sum alone) to the Nyquist angle.  At high frequencies the
+    # tight bound lies within a few 1e-4 of |1 + L| at a point, so a bound that were too high by
+    # more than that would fail here
+    K = _scaled(k)
+    prob = box_proof._Problem(PS, BOX, K, TS, TAU)
+    bounded = 0
+    for (cell, a, b), points in _random_pieces(np.random.default_rng(5), 24, 0.0, 3):
+        for enough in (math.inf, 0.0):       # the cheap bound alone, and the tight one
+            lower, _, _ = prob.F(cell, a, b, enough=enough)
+            if lower is None or not lower > 0:
+                continue
+            bounded += 1
+            lo = float(lower)
+            for m, h, th in points:
+                A, B, _ = matrices(BOX.parameters(PS.nominal, m, h, validate=False))
+                Gd = ct.ss(*zoh_delayed(A, B, np.array([[1.0, 0.0, 0.0]]), TS, TAU), np.zeros((1, 1)), dt=TS)
+                zp = np.exp(1j * th)
+                g, kz = complex(np.asarray(Gd(zp)).squeeze()), complex(np.asarray(K(zp)).squeeze())
+                err = GAMMA * U * (response_condition(Gd, zp) + response_condition(K, zp)) * abs(g * kz)
+                assert abs(1 + g * kz) + err >= lo, (cell, th, abs(1 + g * kz), lo, enough)
+    assert bounded >= 30
+
+
 @pytest.mark.parametrize("k", [0.5, 1.0, 2.0])
 def test_point_spectral_radius_encloses_the_eigenvalues(k):
     # the isolated roots of the characteristic polynomial against the eigenvalues of the
