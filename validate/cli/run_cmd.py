@@ -70,7 +70,8 @@ def register(subparsers):
     p.add_argument("--out", metavar="DIR", default=DEFAULT_OUT, help=f"output directory (default ./{DEFAULT_OUT})")
     p.add_argument("--prove", action="store_true",
                    help="prove the recommended sampled loop stable for every load of the continuous load box "
-                        "and bound its worst-case ||S||inf (ball arithmetic; 30-60 s more)")
+                        "and bound its worst-case ||S||inf (ball arithmetic; some seconds more, longer for a "
+                        "wide box or a loop near its stability boundary; the report gives the time)")
     add_json(p, help="print the summary as JSON only on stdout")
     add_scheduler(p, help="run the independent jobs on this Dask scheduler instead of local worker processes")
 

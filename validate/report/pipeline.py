@@ -306,7 +306,9 @@ def run_pipeline(parameter_set, progress=_stderr, fixed_orders=FIXED_ORDERS, wor
     prove : bool
         Prove the recommended point's sampled loop Schur stable over the continuous load box and
         bound its worst-case ||S||inf from above (:func:`synth.fixed.box_proof.prove_sampled_loop`,
-        one job of some 30-60 s CPU); without it the certificate is the grid's.
+        one job: 4 s of CPU for the 4 kg vehicle of ``tests/data/small_vehicle.toml``, 7 s for the
+        order-2 design at Ts = 10 ms on the paper's box, on this project's 2-core machine); without it
+        the certificate is the grid's.
     """
     workers = default_workers() if workers is None else int(workers)
     engine = f"Dask {scheduler}" if scheduler else f"{workers} worker process{'es' if workers > 1 else ''}"
