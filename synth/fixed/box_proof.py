@@ -48,11 +48,11 @@ enclosure over a cell is as many times wider than the sum.  There the plant is a
 its series in the coefficients of D (the section "the plant's sum as a series" below), which has
 no such cancellation, and the narrower enclosure is kept (of the plant and of its derivatives).
 Where F moves along a circle |F| = const across a piece, |F| is bounded from below by F's
-component along F(x0) (the radial bound), which such a motion does not lower.  A piece whose F-ball holds 0, or whose
-||S|| bound 1/min |F| is above the target, is split in the arc or in the cell, whichever
-dimension makes the larger part of the ball's width.  ||S||inf < 1/min|F| on a piece, so the
-largest such bound over the cover is an upper bound ``S_upper`` of the worst case; point
-evaluations give a rigorous lower bound ``S_lower``.
+component along F(x0) (the radial bound), which such a motion does not lower.  A piece whose
+F-ball holds 0, or whose ||S|| bound 1/min |F| is above the target, is split in the arc or in
+the cell, whichever dimension makes the larger part of the ball's width.  ||S||inf < 1/min|F|
+on a piece, so the largest such bound over the cover is an upper bound ``S_upper`` of the worst
+case; point evaluations give a rigorous lower bound ``S_lower``.
 
 Stability at one point: the roots of p at the box centre, isolated by arb's polynomial root
 finder (:meth:`flint.acb_poly.roots`), all of modulus < 1.  A witness of instability: a point
@@ -344,7 +344,8 @@ def _isolated_roots(den, dden):
 # frequencies); the series' is not.  The tail after J terms is bounded by Cauchy's estimate
 # |phi_j| <= M rho^-j (M >= |phi| on the disc |y| <= rho, inside the region where phi is
 # analytic: the nearest zero of z - exp(lambda Ts) lies at distance >= theta / Ts from the real
-# axis) and |h_k| <= C(k + 2, 2) r^k (r >= every |y_i|):
+# axis; that the ball evaluation of phi on a square holding the disc is finite checks it) and
+# |h_k| <= C(k + 2, 2) r^k (r >= every |y_i|):
 #
 #     |sum_(j > J) phi_j h_(j-2)| <= M rho^-2 sum_(k > J - 2) C(k + 2, 2) x^k,  x = r / rho < 1,
 #
@@ -353,9 +354,10 @@ def _isolated_roots(den, dden):
 # are series of the same kind: dS/dz with psi = d phi / dz = -phi / (z - exp(lambda Ts)) (its own
 # Cauchy bound M'), and dS/dx for x = load mass, h_b with (db/dx) sum phi_j h_(j-2) + b sum phi_j
 # dh_(j-2)/dx, dh_k/dx from the recurrence differentiated and, for the tail,
-# |dh_k/dx| <= k C(k + 2, 2) r^(k-1) L (L >= every |d lambda_i / dx|).  (de Boor, "Divided differences", Surveys in
-# Approximation Theory 1 (2005), 46-69: the divided difference of monomials; Henrici, Applied and
-# Computational Complex Analysis I, 1974, section 2.2: Cauchy's estimate.)
+# |dh_k/dx| <= k C(k + 2, 2) r^(k-1) L (L >= every |d lambda_i / dx|).
+# (de Boor, "Divided differences", Surveys in Approximation Theory 1 (2005), 46-69: the divided
+# difference of monomials; Henrici, Applied and Computational Complex Analysis I, 1974, section
+# 2.2: Cauchy's estimate.)
 
 #: Taylor coefficients phi_0 .. phi_J of the series.
 _SERIES_TERMS = 64
@@ -430,7 +432,8 @@ def _series_cell(den, num, dden_x, dnum_x, c0):
         g = [arb(0), -d2]
         g.append(-d2 * h[1] - q2 * g[1] - d1)
         for k in range(3, len(h)):
-            g.append(-d2 * h[k - 1] - q2 * g[k - 1] - d1 * h[k - 2] - q1 * g[k - 2] - d0 * h[k - 3] - q0 * g[k - 3])
+            g.append(-d2 * h[k - 1] - q2 * g[k - 1] - d1 * h[k - 2] - q1 * g[k - 2]
+                     - d0 * h[k - 3] - q0 * g[k - 3])
         dh.append(acb_mat([[acb(v)] for v in g]))
     return _SeriesCell(num[0], tuple(d[0] for d in dnum_x), acb_mat([[acb(v)] for v in h]), tuple(dh), r,
                        tuple(L))
