@@ -401,17 +401,15 @@ class _SeriesCell:
     L: tuple
 
 
-def _series_cell(den, num, dden_x, dnum_x, c0):
+def _series_cell(den, num, dden_x, dnum_x, c0, roots):
     """:class:`_SeriesCell` of the cell (module section above) from the coefficients of D and N and
     their derivatives in load mass and h_b (``dden_x``, ``dnum_x``: one list per parameter, D's
-    without its leading 1), or None when N is not a constant or the roots are not isolated."""
+    without its leading 1) and the isolated roots of D over it (:func:`_isolated_roots`), or None
+    when N is not a constant."""
     if len(num) != 1 or len(den) != 4:
         return None
     n = len(den) - 1
     dden = [arb(n - k) * den[k] for k in range(n)]
-    roots = _isolated_roots(den, dden)
-    if roots is None:
-        return None
     c = arb(c0)
     r = max((lam - c).abs_upper() for lam in roots)
     L = []
@@ -497,17 +495,19 @@ def _series_derivatives(cell, arc_data, T):
     return tuple(out)
 
 
-def _plant_terms(model, other, M, H, ts, f, grads=False, coefs=None, derivs=None):
+def _plant_terms(model, other, M, H, ts, f, grads=False, coefs=None, derivs=None, roots=None):
     """(mu_i, w_i) acb enclosures over the cell, or None when the roots of D are not isolated; with
     ``grads`` also their derivatives in load mass and h_b, ((dmu_i/dm, dw_i/dm), (dmu_i/dh, dw_i/dh)).
-    ``coefs``, ``derivs``: the cell's coefficients (:func:`_coefficients`) and their derivatives in
-    load mass and h_b over the cell, when already computed."""
+    ``coefs``, ``derivs``, ``roots``: the cell's coefficients (:func:`_coefficients`), their
+    derivatives in load mass and h_b and the isolated roots of D (:func:`_isolated_roots`), when
+    already computed."""
     c = _coefficients(model, other, M, H) if coefs is None else coefs
     n = model.n_den
     den = [arb(1)] + list(c[:n])
     num = list(c[n:])
     dden = [arb(n - k) * den[k] for k in range(n)]
-    roots = _isolated_roots(den, dden)
+    if roots is None:
+        roots = _isolated_roots(den, dden)
     if roots is None:
         return None
     t_after = arb(ts) - arb(f)
@@ -716,17 +716,19 @@ class _Problem:
             self.plant_evals += 1
             M, H = _interval(m0, m1), _interval(h0, h1)
             mm, hm = 0.5 * (m0 + m1), 0.5 * (h0 + h1)
+            n = self.model.n_den
             coefs = _coefficients(self.model, self.other, M, H)
             derivs = (self.model.d_mass(M, H, *self.other), self.model.d_height(M, H, *self.other))
-            over = _plant_terms(self.model, self.other, M, H, self.ts, self.f, grads=True, coefs=coefs,
-                                derivs=derivs)
+            den = [arb(1)] + list(coefs[:n])
+            roots = _isolated_roots(den, [arb(n - k) * den[k] for k in range(n)])
+            over = None if roots is None else _plant_terms(self.model, self.other, M, H, self.ts, self.f, grads=True,
+                                                           coefs=coefs, derivs=derivs, roots=roots)
             centre = self.point_terms(mm, hm)
             if over is None or centre is None:
                 hit = _Plant(None)
             else:
-                n = self.model.n_den
-                series = _series_cell([arb(1)] + list(coefs[:n]), list(coefs[n:]),
-                                      [list(g[:n]) for g in derivs], [list(g[n:]) for g in derivs], self.c0)
+                series = _series_cell(den, list(coefs[n:]), [list(g[:n]) for g in derivs],
+                                      [list(g[n:]) for g in derivs], self.c0, roots)
                 flat = tuple((mu, w, p[0][0], p[0][1], p[1][0], p[1][1]) for mu, w, p in over)
                 hit = _Plant((flat, centre, M - arb(mm), H - arb(hm), series))
             if len(self._cells) > 200_000:
@@ -1077,11 +1079,8 @@ def certify_box(K, parameter_set, spec, box=None, rtol=DEFAULT_RTOL, max_pieces=
             push(cell, a, tm)
             push(cell, tm, b)
         else:
-            if (pm >= ph) if math.isfinite(pm + ph) else (m1 - m0) / span_m >= (h1 - h0) / span_h:
-                halves = (((m0, mm), (h0, h1)), ((mm, m1), (h0, h1)))
-            else:
-                halves = (((m0, m1), (h0, hm)), ((m0, m1), (hm, h1)))
-            for c in halves:
+            for c in _halves(cell, (pm >= ph) if math.isfinite(pm + ph)
+                             else (m1 - m0) / span_m >= (h1 - h0) / span_h):
                 push(c, a, b)
         if progress is not None and time.perf_counter() - last_note > 10:
             last_note = time.perf_counter()
@@ -1110,14 +1109,18 @@ def _enclosed_cells(prob, cells, span_m, span_h):
         if prob.cell(cell).ok or max((m1 - m0) / span_m, (h1 - h0) / span_h) <= _CHECK_CELL:
             out.append(cell)
             continue
-        if (m1 - m0) / span_m >= (h1 - h0) / span_h:
-            mm = 0.5 * (m0 + m1)
-            halves = (((m0, mm), (h0, h1)), ((mm, m1), (h0, h1)))
-        else:
-            hm = 0.5 * (h0 + h1)
-            halves = (((m0, m1), (h0, hm)), ((m0, m1), (hm, h1)))
-        todo.extend(reversed(halves))
+        todo.extend(reversed(_halves(cell, (m1 - m0) / span_m >= (h1 - h0) / span_h)))
     return out
+
+
+def _halves(cell, in_mass):
+    """The two halves of the cell, split in load mass (``in_mass``) or in h_b."""
+    (m0, m1), (h0, h1) = cell
+    if in_mass:
+        mm = 0.5 * (m0 + m1)
+        return ((m0, mm), (h0, h1)), ((mm, m1), (h0, h1))
+    hm = 0.5 * (h0 + h1)
+    return ((m0, m1), (h0, hm)), ((m0, m1), (hm, h1))
 
 
 def _witness_at(prob, m, h):
