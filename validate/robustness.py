@@ -11,10 +11,15 @@ load cases.
 
 At each point the full interconnection A_cl (plant + controller states) is
 formed and its largest real part computed.  The worst case (largest real
-part) is found by seeded scrambled-Sobol sampling of the box followed by a
-bounded local search (scipy.optimize.minimize, Powell, from the best
-samples); the fraction of the samples that are strictly stable estimates the
-stable fraction of the box (its binomial standard error is reported).
+part) is found by seeded scrambled-Sobol sampling of the box followed by
+bounded local searches from the best samples (scipy.optimize.minimize,
+L-BFGS-B with finite-difference gradients, in the box's unit square).  The
+worst case of a controller usually sits at a corner of the box, where a
+projected step lands exactly; where the largest real part has a kink (two
+poles exchanging the lead) a search may stop short of it, and the value kept
+is never below the best sample.  The fraction of the samples that are
+strictly stable estimates the stable fraction of the box (its binomial
+standard error is reported).
 
 Poles on the imaginary axis that are the same everywhere in the box (a
 structural hidden mode such as the printed R15's pole at s = 0) are counted
@@ -25,6 +30,8 @@ the tolerance of :func:`derive.lti.stability_tolerance`, and
 References
 ----------
 D. T. Vu and T. H. Nguyen, Math. Probl. Eng. 2021, 6693807, section 3.2 and Table 1.
+R. H. Byrd, P. Lu, J. Nocedal, C. Zhu, "A limited memory algorithm for bound constrained
+optimization", SIAM J. Sci. Comput. 16, 1995 (L-BFGS-B, scipy.optimize.minimize).
 S. Joe, F. Y. Kuo, "Constructing Sobol sequences with better two-dimensional
 projections", SIAM J. Sci. Comput. 30, 2008 (scipy.stats.qmc.Sobol).
 """
@@ -69,8 +76,19 @@ class _ClosedLoopSpectrum:
         return closed_loop_matrix(A, B, self.C, self.D, self.Ak, self.Bk, self.Ck, self.Dk)
 
     def __call__(self, params):
-        st = classify_poles(self.matrix(params))
+        return self._entry(classify_poles(self.matrix(params)))
+
+    @staticmethod
+    def _entry(st):
         return st.abscissa, st.abscissa_off_boundary, st.boundary_poles, st.tolerance, st.marginal
+
+    def many(self, parameter_sets):
+        """``self(p)`` for each of ``parameter_sets``, as rows of an array: the eigenvalues of
+        every A_cl from one batched ``numpy.linalg.eigvals`` (the same LAPACK call per matrix as
+        one at a time, so the same values bit for bit, without its per-call overhead)."""
+        mats = np.array([self.matrix(p) for p in parameter_sets])
+        poles = np.linalg.eigvals(mats)
+        return np.array([self._entry(classify_poles(M, poles=ev)) for M, ev in zip(mats, poles)])
 
     def abscissa(self, params):
         """The first entry of ``self(params)`` alone (the largest real part of the same eigenvalues)."""
@@ -79,6 +97,12 @@ class _ClosedLoopSpectrum:
     def abscissa_off_axis(self, params):
         """The second entry of ``self(params)`` alone (:func:`derive.lti.abscissa_off_axis`)."""
         return abscissa_off_axis(self.matrix(params))
+
+
+#: Evaluations of the abscissa allowed to each local search of the load box (finite-difference
+#: gradients included).  The searches of the shipped files' controllers took 20 to 100 (L-BFGS-B;
+#: Powell's took about 290 to reach the same maxima).
+LOCAL_SEARCH_EVALUATIONS = 400
 
 
 def _max_real(controller, params):
@@ -162,7 +186,8 @@ def robust_stability_box(controller, nominal=None, box=None, samples=512, seed=0
     seed : int
         Seed of the Sobol scrambling (deterministic results).
     local_searches : int
-        Bounded Powell searches started from the samples with the largest real parts.
+        Bounded local searches (L-BFGS-B, at most :data:`LOCAL_SEARCH_EVALUATIONS` evaluations
+        each) started from the samples with the largest real parts.
 
     Returns
     -------
@@ -188,27 +213,32 @@ def robust_stability_box(controller, nominal=None, box=None, samples=512, seed=0
     spectrum = _ClosedLoopSpectrum(controller)
     # each distinct point once (a box of zero width, one load case, maps every sample to one point)
     distinct, where = np.unique(pts, axis=0, return_inverse=True)
-    vals = np.array([spectrum(box.parameters(nominal, *q, validate=False)) for q in distinct])[where.reshape(-1)]
+    vals = spectrum.many([box.parameters(nominal, *q, validate=False) for q in distinct])[where.reshape(-1)]
     mr, mr_off, n_on, tol = vals[:, 0], vals[:, 1], vals[:, 2], vals[:, 3]
     stable = mr < -tol
     marginal = vals[:, 4] > 0
+
+    span = hi - lo
 
     def search(values, index):
         best_q = pts[int(np.argmax(values))]
         best = float(np.max(values))
         starts = pts[np.argsort(-values)[:local_searches]]
 
-        def neg(q):
-            p = box.parameters(nominal, *np.clip(q, lo, hi), validate=False)
+        def point(u):      # the box's unit square -> (load_mass, h_b): the search's steps are scaled alike
+            return lo + np.clip(u, 0.0, 1.0) * span
+
+        def neg(u):
+            p = box.parameters(nominal, *point(u), validate=False)
             return -(spectrum.abscissa(p) if index == 0 else spectrum.abscissa_off_axis(p))
 
         for q0 in starts:
             if not np.all(hi > lo):
                 break
-            r = so.minimize(neg, q0, method="Powell", bounds=list(zip(lo, hi)),
-                            options={"xtol": 1e-6, "ftol": 1e-12, "maxfev": 400})
+            r = so.minimize(neg, (q0 - lo) / span, method="L-BFGS-B", bounds=[(0.0, 1.0)] * 2,
+                            options={"ftol": 1e-15, "gtol": 1e-12, "maxfun": LOCAL_SEARCH_EVALUATIONS})
             if np.isfinite(r.fun) and -r.fun > best:
-                best, best_q = float(-r.fun), np.clip(r.x, lo, hi)
+                best, best_q = float(-r.fun), point(r.x)
         return best, best_q
 
     worst, wq = search(mr, 0)
