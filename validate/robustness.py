@@ -100,8 +100,9 @@ class _ClosedLoopSpectrum:
 
 
 #: Evaluations of the abscissa allowed to each local search of the load box (finite-difference
-#: gradients included).  The searches of the shipped files' controllers took 20 to 100 (L-BFGS-B;
-#: Powell's took about 290 to reach the same maxima).
+#: gradients included; L-BFGS-B checks the count after each iteration, so a search may end a few
+#: past it).  The 232 searches of the shipped files' runs took a median of 6 (paper) and 9 (the
+#: own vehicle's example), at most 435; Powell's took about 290 each to the same maxima.
 LOCAL_SEARCH_EVALUATIONS = 400
 
 
@@ -186,8 +187,8 @@ def robust_stability_box(controller, nominal=None, box=None, samples=512, seed=0
     seed : int
         Seed of the Sobol scrambling (deterministic results).
     local_searches : int
-        Bounded local searches (L-BFGS-B, at most :data:`LOCAL_SEARCH_EVALUATIONS` evaluations
-        each) started from the samples with the largest real parts.
+        Bounded local searches (L-BFGS-B, about :data:`LOCAL_SEARCH_EVALUATIONS` evaluations
+        each at most) started from the samples with the largest real parts.
 
     Returns
     -------
