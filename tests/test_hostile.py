@@ -355,8 +355,10 @@ def test_signals_stop_every_process(tmp_path, sig, wait_for, request):
     os.kill(proc.pid, sig)
     rc = proc.wait(timeout=30)
     exit_time = time.monotonic() - t0
-    time.sleep(2.0)
-    assert [w for w in workers if _alive(w)] == []                # 2 s later nothing of the run lives
+    deadline = time.monotonic() + 2.0
+    while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert [w for w in workers if _alive(w)] == []                # within 2 s nothing of the run lives
     if sig != signal.SIGKILL:
         assert exit_time < 2.0, (exit_time, rc, (tmp_path / "stderr.txt").read_text()[-1500:])
         assert rc == {signal.SIGINT: 130, signal.SIGTERM: 143}[sig]
