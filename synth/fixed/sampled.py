@@ -783,9 +783,9 @@ def _corrected_budget(budget, ks_certified, ks_max):
 #: the own vehicle's front the programs carried on average 8,513 of the grid's 12,632 |S| rows at
 #: 1.5, and 1,122 at 1.1.  Measured on the front of the shipped files' vehicles (one job,
 #: this project's machine): 11.9-12.6 s at 1.5, 10.5-11.1 s at 1.2, 9.5-9.6 s at 1.1, 12.6 s at
-#: 1.05 (the own vehicle's example); 13.8-15.7, 13.8, 12.4-12.8 and 12.1 s (the paper's).  At 1.1 no program
-#: needed more than two row sets, and the fronts' certified figures moved by at most 1.2e-6
-#: relative against 1.5 (the recommendation's by 3e-8).
+#: 1.05 (the own vehicle's example); 13.8-15.7, 13.8, 12.4-12.8 and 12.1 s (the paper's).  At 1.1
+#: no program needed more than two row sets, and the fronts' certified figures moved by at most
+#: 1.2e-6 relative against 1.5 (the recommendation's by 3e-8).
 ROW_BAND = 1.1
 #: At most this many row sets are solved in one such program: each adds the rows its solution
 #: brought within :data:`ROW_BAND`, until none is new.
