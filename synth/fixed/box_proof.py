@@ -479,14 +479,13 @@ def _series_value(cell, arc_data):
 def _series_derivatives(cell, arc_data, T):
     """Enclosures of dS/dz, dS/d(load mass), dS/dh_b over the piece (module section above; T from
     :func:`_series_value`), or None when the series does not converge there."""
-    rho, M, _, Mp, psi = arc_data
+    rho, M, phi, Mp, psi = arc_data
     x = cell.r / rho
     k = _SERIES_TERMS - 1
     t = _tail(Mp, rho, x, arb(1), k, False)
     if t is None:
         return None
     out = [cell.b * _disc((psi * cell.h)[0, 0], t)]
-    phi = arc_data[2]
     for db, dh, L in zip(cell.db, cell.dh, cell.L):
         t = _tail(M, rho, x, L / cell.r, k, True)
         if t is None:
