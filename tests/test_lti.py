@@ -23,7 +23,7 @@ from derive.errors import InputError, SystemTypeError
 from derive.lti import (as_siso, classify_poles, closed_loop_matrix, closed_loop_poles, closed_loop_system,
                         disk_gain_margin, disk_margin, disk_phase_margin_deg, evalfr, freqresp, hinf_norm,
                         is_stable, loop_margins, sigma_max, ss_zpk, stability_tolerance, tustin_constant,
-                        tustin_roots)
+                        tustin_matrices, tustin_roots)
 from tests.test_validate_closed_loop import hamiltonian_has_axis_eigs, observer_controller
 
 
@@ -558,6 +558,35 @@ def test_tustin_roots_are_the_roots_of_control_sample_system(seed, n, prewarp):
     if prewarp is not None:                                      # prewarped: exact at w0
         assert complex(Kd(np.exp(1j * prewarp * 0.01))) == pytest.approx(complex(K(1j * prewarp)), rel=1e-9)
     assert tustin_constant(0.01) == 200.0
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 100_000), st.integers(1, 5), st.sampled_from([1e-3, 0.01, 0.1]))
+def test_tustin_matrices_are_the_bilinear_image_of_scipy_and_of_the_frequency_map(seed, n, ts):
+    import scipy.signal
+
+    rng = np.random.default_rng(seed)
+    K = random_ss(rng, n)
+    A, B, C, D = (np.asarray(M, float) for M in (K.A, K.B, K.C, K.D))
+    A = A * 10.0 ** rng.uniform(-1, 3)                    # poles from well below to beyond 2/Ts
+    M = np.eye(n) - A * ts / 2
+    assume(np.linalg.cond(M) < 1e8)
+    mine = tustin_matrices(A, B, C, D, ts)
+    ref = scipy.signal.cont2discrete((A, B, C, D), ts, method="bilinear")[:4]
+    # both solve M X = R by LU with partial pivoting (backward stable, growth <= 2^(n-1)): each
+    # within cond(M) 2^(n-1) 3n u of the exact X, so within twice that of each other
+    bound = 2 * np.linalg.cond(M) * 2 ** (n - 1) * 3 * n * _U
+    for name, x, y in zip("ABC", mine[:3], ref[:3]):
+        assert np.linalg.norm(x - y) <= bound * np.linalg.norm(y) + 1e-300, name
+    assert np.linalg.norm(mine[3] - ref[3]) <= 0.5 * np.linalg.norm(C) * bound * np.linalg.norm(ref[1]) * 2 + 1e-300
+    # Tustin's rule: K_d(exp(j w Ts)) = K(j (2/Ts) tan(w Ts/2)), from the frequency responses
+    w = np.linspace(0.05, 0.95, 7) * math.pi / ts
+    Kd = ct.ss(*mine, dt=ts)
+    for wk in w:
+        s = 1j * (2 / ts) * math.tan(wk * ts / 2)
+        want = complex((C @ np.linalg.solve(s * np.eye(n) - A, B) + D)[0, 0])
+        assert complex(np.squeeze(Kd(np.exp(1j * wk * ts)))) == pytest.approx(want, rel=1e-6 * np.linalg.cond(M),
+                                                                             abs=1e-9)
 
 
 _U = np.finfo(float).eps / 2  # unit roundoff of float64

@@ -1,4 +1,4 @@
-"""Tustin's bilinear map s = c (z - 1)/(z + 1): its constant and the images of the roots.
+"""Tustin's bilinear map s = c (z - 1)/(z + 1): its constant, the images of the roots and of a realisation.
 
 c = 2/Ts, or c = w0/tan(w0 Ts/2) when prewarped at w0 (the sampled response then equals the
 continuous one at w0 exactly).  A root s maps to z = (c + s)/(c - s); the n - m zeros of a
@@ -21,7 +21,7 @@ import numpy as np
 from derive.errors import InputError, SystemTypeError
 from derive.lti.norms import bilinear_to_continuous
 
-__all__ = ["tustin_constant", "tustin_roots", "tustin_preimage"]
+__all__ = ["tustin_constant", "tustin_roots", "tustin_matrices", "tustin_preimage"]
 
 
 def tustin_constant(ts, prewarp=None):
@@ -39,6 +39,29 @@ def tustin_roots(zeros, poles, ts, prewarp=None):
     zd = (c + zeros) / (c - zeros)
     pd = (c + poles) / (c - poles)
     return np.concatenate([zd, -np.ones(len(poles) - len(zeros))]), pd
+
+
+def tustin_matrices(A, B, C, D, ts):
+    """``Ad, Bd, Cd, Dd = tustin_matrices(A, B, C, D, ts)``: the Tustin image (c = 2/Ts) of (A, B, C, D).
+
+    The formulas of :func:`scipy.signal.cont2discrete` (``method='bilinear'``, the generalised
+    bilinear transform with alpha = 1/2, which :func:`control.sample_system` calls): with
+    M = I - A Ts/2, A_d = M^-1 (I + A Ts/2), B_d = M^-1 B Ts, C_d = C M^-1, D_d = D + C B_d / 2,
+    each solve of M by LU with partial pivoting (:func:`numpy.linalg.solve`).  For the optimisers,
+    which map a small controller some 10^5 times a run: cont2discrete validates its input on every
+    call and solves through :func:`scipy.linalg.solve`, which also estimates the condition number,
+    about 200 us for a 2-state controller against 40 us here.  Each matrix agrees with
+    cont2discrete's to about n eps cond(M) relative (backward-stable solves of the same systems;
+    checked in the tests).  A prewarped map is this one applied to A/k, B/k
+    (:func:`tustin_constant`); a singular M (a pole at s = 2/Ts) gives non-finite entries or
+    ``numpy.linalg.LinAlgError``, as the caller's guard decides.
+    """
+    A, B, C, D = (np.asarray(M, float) for M in (A, B, C, D))
+    eye = np.eye(A.shape[0])
+    h = 0.5 * ts
+    M = eye - h * A
+    Bd = np.linalg.solve(M, ts * B)
+    return np.linalg.solve(M, eye + h * A), Bd, np.linalg.solve(M.T, C.T).T, D + 0.5 * (C @ Bd)
 
 
 def tustin_preimage(Kd):

@@ -86,7 +86,7 @@ from derive.checks import positive_number
 from derive.errors import InfeasibleError, InputError
 
 from derive.lti import (classify_poles, closed_loop_matrix, closed_loop_system, disk_margin, freqresp, hinf_norm,
-                        is_stable, tustin_constant)
+                        is_stable, tustin_constant, tustin_matrices)
 from derive.lti.norms import peak_frequency
 from derive.lti.rounding import DESIGN_RTOL, FAILS, decide_at_most, first_tied_max
 from derive.lti.sampling import split_delay, zoh_delayed
@@ -237,7 +237,8 @@ def discrete_controller(K, spec):
 
 
 def _controller_matrices(K, spec):
-    """Fast discrete (A, B, C, D) of K for the optimiser (scipy.signal.cont2discrete).
+    """Fast discrete (A, B, C, D) of K for the optimiser (:func:`derive.lti.tustin_matrices`, or
+    scipy.signal.cont2discrete for ZOH).
 
     Prewarped Tustin at w_p equals plain Tustin of K(kappa s), kappa = (w_p Ts/2)/tan(w_p Ts/2)
     ... scaled as A/kappa', B/kappa' with kappa' = c_w Ts/2, c_w = w_p/tan(w_p Ts/2).
@@ -246,12 +247,17 @@ def _controller_matrices(K, spec):
     if spec.method == "tustin" and spec.prewarp is not None:
         kap = tustin_constant(spec.ts, spec.prewarp) * spec.ts / 2
         A, B = A / kap, B / kap
-    with warnings.catch_warnings():
-        # an iterate with a controller pole at s = 2/Ts has no Tustin image: scipy warns about the
-        # singular I - A Ts/2 and returns garbage; it is rejected below (non-finite -> unstable)
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        # an iterate with a controller pole at s = 2/Ts has no Tustin image: the singular
+        # I - A Ts/2 gives garbage or no solution; it is rejected below (non-finite -> unstable)
         warnings.simplefilter("ignore")
-        out = scipy.signal.cont2discrete((A, B, C, D), spec.ts,
-                                         method="bilinear" if spec.method == "tustin" else "zoh")
+        if spec.method == "tustin":
+            try:
+                out = tustin_matrices(A, B, C, D, spec.ts)
+            except np.linalg.LinAlgError:
+                out = (A, B, C, D)      # replaced by NaN below: cond(I - A Ts/2) is infinite
+        else:
+            out = scipy.signal.cont2discrete((A, B, C, D), spec.ts, method="zoh")
     out = tuple(np.asarray(M, float) for M in out[:4])
     if spec.method == "tustin" and np.linalg.cond(np.eye(A.shape[0]) - A * spec.ts / 2) > 1e12:
         out = tuple(np.full_like(M, np.nan) for M in out)
