@@ -292,6 +292,25 @@ def test_controller_response_on_the_unit_circle_is_the_sampled_controller(ps, me
     assert np.allclose(dK[:, j], (Kp - Km) / (2 * h), rtol=1e-3, atol=1e-6 * np.max(np.abs(dK[:, j])))
 
 
+def test_a_controller_pole_at_the_tustin_singularity_is_rejected():
+    # s = 2/Ts has no Tustin image (I - A Ts/2 singular): the optimiser's matrices are NaN, which its
+    # constraints read as unstable, and nothing raises or warns; a pole a rounding away from it has
+    # an image far outside the unit circle, (c + s)/(c - s) with c - s at rounding level
+    import warnings
+
+    from synth.fixed.sampled import _controller_matrices
+    c = 2.0 / TS
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = _controller_matrices(ct.ss([[c]], [[1.0]], [[1.0]], [[0.5]]), sampled_spec(TS, 1))
+        near = _controller_matrices(ct.ss([[c * (1 + 1e-14)]], [[1.0]], [[1.0]], [[0.5]]), sampled_spec(TS, 1))
+    assert all(np.all(np.isnan(M)) for M in out)
+    assert np.all(np.isfinite(near[0])) and abs(near[0][0, 0]) > 1e12
+    # away from it, the image of the pole is (c + s)/(c - s)
+    Ad = _controller_matrices(ct.ss([[0.5 * c]], [[1.0]], [[1.0]], [[0.5]]), sampled_spec(TS, 1))[0]
+    assert Ad[0, 0] == pytest.approx((c + 0.5 * c) / (c - 0.5 * c), rel=1e-12)
+
+
 def test_lower_bounds_hold_for_a_stabilising_design(ps, ctx_d1):
     lb = lower_bounds(ps, ctx_d1.spec)
     wc, table = certify_sampled(FIXED2, ctx_d1, local_search=False, margins=False)

@@ -51,10 +51,12 @@ def tustin_matrices(A, B, C, D, ts):
     which map a small controller some 10^5 times a run: cont2discrete validates its input on every
     call and solves through :func:`scipy.linalg.solve`, which also estimates the condition number,
     about 200 us for a 2-state controller against 40 us here.  Each matrix agrees with
-    cont2discrete's to about n eps cond(M) relative (backward-stable solves of the same systems;
-    checked in the tests).  A prewarped map is this one applied to A/k, B/k
-    (:func:`tustin_constant`); a singular M (a pole at s = 2/Ts) gives non-finite entries or
-    ``numpy.linalg.LinAlgError``, as the caller's guard decides.
+    cont2discrete's within 2 cond(M) 2^(n-1) 3n u relative (u the unit roundoff: both solve the
+    same systems by LU with partial pivoting, backward stable with growth at most 2^(n-1); the
+    tests check this bound).  A prewarped map is this one applied to A/k, B/k
+    (:func:`tustin_constant`).  An exactly singular M (a pole at s = 2/Ts, which has no image)
+    raises ``numpy.linalg.LinAlgError``; a nearly singular one gives huge entries: the caller
+    decides (the sampled design rejects both).
     """
     A, B, C, D = (np.asarray(M, float) for M in (A, B, C, D))
     eye = np.eye(A.shape[0])
