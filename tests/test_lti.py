@@ -578,8 +578,11 @@ def test_tustin_matrices_are_the_bilinear_image_of_scipy_and_of_the_frequency_ma
     bound = 2 * np.linalg.cond(M) * 2 ** (n - 1) * 3 * n * _U
     for name, x, y in zip("ABC", mine[:3], ref[:3]):
         assert np.linalg.norm(x - y) <= bound * np.linalg.norm(y) + 1e-300, name
-    assert np.linalg.norm(mine[3] - ref[3]) <= 0.5 * np.linalg.norm(C) * bound * np.linalg.norm(ref[1]) * 2 + 1e-300
-    # Tustin's rule: K_d(exp(j w Ts)) = K(j (2/Ts) tan(w Ts/2)), from the frequency responses
+    # D_d = D + C B_d / 2: B_d's difference through C, plus the rounding of the product and the sum
+    cb = 0.5 * np.linalg.norm(C) * np.linalg.norm(ref[1])
+    assert np.linalg.norm(mine[3] - ref[3]) <= cb * bound + 2 * (n + 1) * _U * (np.linalg.norm(D) + cb) + 1e-300
+    # Tustin's rule: K_d(exp(j w Ts)) = K(j (2/Ts) tan(w Ts/2)), from the frequency responses (a check of
+    # the map itself, with a loose tolerance far above the matrices' rounding, which is bounded above)
     w = np.linspace(0.05, 0.95, 7) * math.pi / ts
     Kd = ct.ss(*mine, dt=ts)
     for wk in w:
