@@ -247,21 +247,17 @@ def _controller_matrices(K, spec):
     if spec.method == "tustin" and spec.prewarp is not None:
         kap = tustin_constant(spec.ts, spec.prewarp) * spec.ts / 2
         A, B = A / kap, B / kap
-    with warnings.catch_warnings(), np.errstate(all="ignore"):
-        # an iterate with a controller pole at s = 2/Ts has no Tustin image: the singular
-        # I - A Ts/2 gives garbage or no solution; it is rejected below (non-finite -> unstable)
+    if spec.method == "tustin":
+        # an iterate with a controller pole at (or within rounding of) s = 2/Ts has no Tustin image:
+        # I - A Ts/2 is singular; it gets non-finite matrices, which the constraints read as unstable
+        if np.linalg.cond(np.eye(A.shape[0]) - A * spec.ts / 2) > 1e12:
+            return tuple(np.full(M.shape, np.nan) for M in (A, B, C, D))
+        with np.errstate(all="ignore"):
+            return tustin_matrices(A, B, C, D, spec.ts)
+    with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        if spec.method == "tustin":
-            try:
-                out = tustin_matrices(A, B, C, D, spec.ts)
-            except np.linalg.LinAlgError:
-                out = (A, B, C, D)      # replaced by NaN below: cond(I - A Ts/2) is infinite
-        else:
-            out = scipy.signal.cont2discrete((A, B, C, D), spec.ts, method="zoh")
-    out = tuple(np.asarray(M, float) for M in out[:4])
-    if spec.method == "tustin" and np.linalg.cond(np.eye(A.shape[0]) - A * spec.ts / 2) > 1e12:
-        out = tuple(np.full_like(M, np.nan) for M in out)
-    return out
+        out = scipy.signal.cont2discrete((A, B, C, D), spec.ts, method="zoh")
+    return tuple(np.asarray(M, float) for M in out[:4])
 
 
 def _loop_A(plants_A, plants_B, plants_C, Km):
